@@ -1,0 +1,191 @@
+"""The `vvlaps` command. Thin: it parses arguments, then calls the layers."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from vvlaps.errors import VvlapsError
+
+
+def _cmd_tasks(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from vvlaps.sim.suites import MAX_STEPS, SUITES, list_tasks
+
+    suites = [args.suite] if args.suite else list(SUITES)
+    console = Console()
+    for suite in suites:
+        tasks = list_tasks(suite)
+        table = Table(
+            title=f"{suite}: {len(tasks)} tasks, max_steps {MAX_STEPS['libero'][suite]} "
+            f"(vlaps: {MAX_STEPS['vlaps'][suite]})"
+        )
+        table.add_column("task", justify="right")
+        table.add_column("instruction")
+        table.add_column("init states", justify="right")
+        for t in tasks:
+            table.add_row(str(t.task_id), t.instruction, str(t.num_init_states))
+        console.print(table)
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from vvlaps.eval.runner import run_episode
+    from vvlaps.eval.video import VideoRecorder
+    from vvlaps.io import write_json
+    from vvlaps.policies.registry import make_policy
+    from vvlaps.sim import make_simulator
+    from vvlaps.sim.gl import probe
+
+    sim = make_simulator(args.suite, args.task, render=args.render, limits=args.limits)
+    sim.task.init_state(args.init_state)  # validate before the (slow) env is built
+    policy = make_policy(args.policy, sim.task, seed=args.seed)
+    video = None
+    if args.video:
+        video = VideoRecorder(args.video)
+        probe()  # fail now, not after the episode
+    config = {k: v for k, v in vars(args).items() if k != "func"}
+    result = run_episode(sim, policy, args.init_state, seed=args.seed, video=video, config=config)
+    if video is not None:
+        video.save()
+    if args.out:
+        write_json(args.out, result.to_json())
+    status = "SUCCESS" if result.success else "FAILURE"
+    print(
+        f"{sim.task.key} init {args.init_state} [{result.policy}] {status}: {result.steps} steps "
+        f"(limit {result.max_steps}), {result.decisions} decisions, {result.wall_time_s:.1f} s wall"
+        + (f"; video {args.video}" if args.video else "")
+        + (f"; result {args.out}" if args.out else "")
+    )
+    sim.close()
+    return 0
+
+
+def _cmd_experts_eval(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
+    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.io import write_json
+    from vvlaps.policies.experts import ScriptedExpert
+    from vvlaps.provenance import provenance
+    from vvlaps.sim.suites import get_task, num_tasks
+
+    tasks = (
+        parse_ids(args.tasks, num_tasks(args.suite), "task id") if args.tasks else list(range(num_tasks(args.suite)))
+    )
+    specs = {t: get_task(args.suite, t) for t in tasks}
+    ScriptedExpert(specs[tasks[0]])  # fails fast, in one line, for a suite without an expert
+    if args.init_states is not None:
+        starts = parse_ids(args.init_states, specs[tasks[0]].num_init_states, "init-state id")
+        random_reset = False
+    else:
+        starts = [args.seed + i for i in range(args.episodes)]
+        random_reset = True
+    jobs = [ExpertJob(args.suite, t, s, random_reset, args.noise, args.render) for t in tasks for s in starts]
+    results = evaluate_expert(jobs, args.workers)
+    table = Table(
+        title=f"scripted expert on {args.suite} ({'random resets, seeds ' if random_reset else 'init states '}"
+        f"{starts[0]}-{starts[-1]}, noise {args.noise})"
+    )
+    for col in ("task", "instruction", "success", "rate", "mean steps", "retries"):
+        table.add_column(col, justify="left" if col == "instruction" else "right")
+    rows, total = [], 0
+    for t in tasks:
+        outs = [o for j, o in results if j.task_id == t]
+        k = sum(o.success for o in outs)
+        total += k
+        steps = sum(o.steps for o in outs if o.success) / max(k, 1)
+        table.add_row(
+            str(t),
+            specs[t].instruction,
+            f"{k}/{len(outs)}",
+            f"{100 * k / len(outs):.0f}%",
+            f"{steps:.0f}",
+            str(sum(o.retries for o in outs)),
+        )
+        rows.append(
+            {
+                "task": t,
+                "instruction": specs[t].instruction,
+                "successes": k,
+                "episodes": len(outs),
+                "failed_starts": [j.start for j, o in results if j.task_id == t and not o.success],
+            }
+        )
+    table.add_section()
+    table.add_row("all", "", f"{total}/{len(jobs)}", f"{100 * total / len(jobs):.1f}%", "", "")
+    Console().print(table)
+    if args.out:
+        write_json(
+            args.out,
+            {
+                "suite": args.suite,
+                "random_reset": random_reset,
+                "starts": starts,
+                "noise": args.noise,
+                "success_rate": total / len(jobs),
+                "tasks": rows,
+                "config": {k: v for k, v in vars(args).items() if k != "func"},
+                "provenance": provenance(),
+            },
+        )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="vvlaps", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("tasks", help="list suites, task ids and instructions")
+    t.add_argument("--suite", help="only this suite")
+    t.set_defaults(func=_cmd_tasks)
+
+    r = sub.add_parser("run", help="run one episode under the LIBERO evaluation protocol")
+    r.add_argument("--suite", default="libero_object")
+    r.add_argument("--task", type=int, default=0)
+    r.add_argument("--init-state", type=int, default=0)
+    r.add_argument("--policy", default="expert", help="expert | expert:noise=<std>")
+    r.add_argument("--render", default="exact", choices=["exact", "fast"])
+    r.add_argument(
+        "--limits",
+        default="libero",
+        choices=["libero", "vlaps"],
+        help="max_steps per suite: LIBERO's standard or the public VLAPS code's",
+    )
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--video", help="write an mp4 of the episode here")
+    r.add_argument("--out", help="write the episode's JSON record here")
+    r.set_defaults(func=_cmd_run)
+
+    ex = sub.add_parser("experts", help="scripted experts").add_subparsers(dest="experts_command", required=True)
+    e = ex.add_parser("eval", help="per-task success of the scripted expert")
+    e.add_argument("--suite", default="libero_object")
+    e.add_argument("--tasks", help="task ids, e.g. 0-9 or 0,3 (default: all)")
+    group = e.add_mutually_exclusive_group()
+    group.add_argument("--init-states", help="fixed init states, e.g. 0-9 (default: random resets)")
+    group.add_argument("--episodes", type=int, default=50, help="seeded random resets per task (default 50)")
+    e.add_argument("--seed", type=int, default=0, help="first random-reset seed")
+    e.add_argument("--noise", type=float, default=0.0, help="std of Gaussian action noise")
+    e.add_argument("--render", default="exact", choices=["exact", "fast"])
+    e.add_argument("--workers", type=int, default=2)
+    e.add_argument("--out", help="write the per-task results as JSON here")
+    e.set_defaults(func=_cmd_experts_eval)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except VvlapsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""`vvlaps experts eval`: per-task success of a scripted expert on fixed init states or seeded random resets."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from vvlaps.eval.parallel import run_parallel, worker_simulator
+
+
+@dataclass(frozen=True)
+class ExpertJob:
+    suite: str
+    task_id: int
+    start: int  # fixed init-state id, or the seed of a random reset
+    random_reset: bool
+    noise: float = 0.0
+    render: str = "exact"
+
+
+@dataclass(frozen=True)
+class ExpertOutcome:
+    success: bool
+    steps: int
+    retries: int
+    wall_s: float
+
+
+def run_expert_job(job: ExpertJob) -> ExpertOutcome:
+    from vvlaps.policies.experts import ScriptedExpert
+
+    sim = worker_simulator(job.suite, job.task_id, job.render)
+    expert = ScriptedExpert(sim.task, action_noise=job.noise, seed=job.start)
+    t0 = time.perf_counter()
+    if job.random_reset:
+        sim.reset_random(job.start)
+    else:
+        sim.reset(job.start)
+    while not sim.done:
+        obs = sim.observe(cameras=(), privileged=True)
+        sim.step_chunk(expert.act([obs]).chunks[0])
+    retries = sum(getattr(s, "retries", 0) for s in expert.skills)
+    return ExpertOutcome(bool(sim.success), sim.episode_steps, retries, time.perf_counter() - t0)
+
+
+def evaluate_expert(jobs: list[ExpertJob], workers: int, progress: bool = True):
+    """Run the jobs; returns ``[(job, outcome), ...]`` in job order."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    results = {}
+    with Progress(
+        TextColumn("[bold]expert episodes"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeRemainingColumn(),
+        disable=not progress,
+    ) as bar:
+        tid = bar.add_task("episodes", total=len(jobs), rate="")
+        ok = 0
+        for job, out in run_parallel(run_expert_job, jobs, workers):
+            results[job] = out
+            ok += out.success
+            bar.update(tid, advance=1, rate=f"{ok}/{len(results)} ok")
+    return [(j, results[j]) for j in jobs]

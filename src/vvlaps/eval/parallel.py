@@ -1,0 +1,77 @@
+"""Episodes in parallel: spawned worker processes, each keeping one simulator per task it has seen."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from typing import Any, TypeVar
+
+from vvlaps.errors import ConfigError
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+_SIMS: dict[tuple, Any] = {}
+
+
+def worker_simulator(suite: str, task_id: int, render: str = "exact", limits: str = "libero"):
+    """This process's simulator for a task (built on first use, then reused: building costs seconds)."""
+    from vvlaps.sim import make_simulator
+
+    key = (suite, task_id, render, limits)
+    if key not in _SIMS:
+        for old in list(_SIMS):  # one env at a time per worker: each holds ~1-2 GB
+            _SIMS.pop(old).close()
+        _SIMS[key] = make_simulator(suite, task_id, render=render, limits=limits)
+    return _SIMS[key]
+
+
+def parse_ids(text: str, valid: int, what: str) -> list[int]:
+    """``"0-9"``, ``"0,3,6,9"`` or ``"2"`` -> ids, each checked against ``range(valid)``."""
+    ids: list[int] = []
+    try:
+        for part in filter(None, text.split(",")):
+            if "-" in part:
+                a, b = part.split("-", 1)
+                ids.extend(range(int(a), int(b) + 1))
+            else:
+                ids.append(int(part))
+    except ValueError:
+        raise ConfigError(f"bad {what} list '{text}'", "write e.g. 0-9 or 0,3,6,9") from None
+    bad = [i for i in ids if not 0 <= i < valid]
+    if bad:
+        raise ConfigError(f"{what} {bad[0]} is out of range", f"valid {what}s are 0-{valid - 1}")
+    return ids
+
+
+def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> Iterator[tuple[J, R]]:
+    """Yield ``(job, fn(job))`` as jobs finish; ``workers == 1`` runs in this process (easy to debug)."""
+    jobs = list(jobs)
+    if workers < 1:
+        raise ConfigError(f"--workers must be at least 1, got {workers}")
+    if workers == 1:
+        for job in jobs:
+            yield job, fn(job)
+        return
+    ctx = mp.get_context("spawn")  # GL contexts and robosuite globals do not survive a fork
+    with ProcessPoolExecutor(min(workers, len(jobs) or 1), mp_context=ctx) as pool:
+        pending: dict[Future, J] = {}
+        queue = iter(jobs)
+        for job in queue:  # keep at most 2 jobs per worker in flight so results stream in order-ish
+            pending[pool.submit(fn, job)] = job
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                job = pending.pop(fut)
+                yield job, fut.result()
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending[pool.submit(fn, nxt)] = nxt
+
+
+def default_workers() -> int:
+    return max(1, min(2, os.cpu_count() or 1))

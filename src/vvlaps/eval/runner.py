@@ -1,0 +1,90 @@
+"""Run one episode under the LIBERO evaluation protocol and describe it as a JSON-ready record."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from vvlaps.eval.video import VideoRecorder
+from vvlaps.policies.base import Policy
+from vvlaps.provenance import config_hash, provenance
+
+
+@dataclass
+class EpisodeResult:
+    suite: str
+    task_id: int
+    init_state: int
+    instruction: str
+    policy: str
+    success: bool
+    steps: int
+    max_steps: int
+    decisions: int
+    wall_time_s: float
+    seed: int
+    render: str
+    config: dict[str, Any] = field(default_factory=dict)
+    config_hash: str = ""
+    provenance: dict[str, Any] = field(default_factory=dict)
+    actions: list[list[float]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def run_episode(
+    sim,
+    policy: Policy,
+    init_state: int,
+    seed: int = 0,
+    video: VideoRecorder | None = None,
+    config: dict[str, Any] | None = None,
+) -> EpisodeResult:
+    """Reset to the fixed init state (wait steps included), then let ``policy`` act until success or the limit.
+
+    With ``video`` each action is stepped singly so that every control step gives a frame; the physics is the
+    same as stepping the chunk at once.
+    """
+    t0 = time.perf_counter()
+    sim.reset(init_state)
+    if hasattr(policy, "reset"):
+        policy.reset(seed)
+    if video is not None:
+        video.capture(sim)
+    decisions, actions = 0, []
+    while not sim.done:
+        obs = sim.observe(policy.cameras, privileged=policy.privileged)
+        chunk = policy.act([obs], sim.task.instruction).chunks[0]
+        decisions += 1
+        if video is None:
+            res = sim.step_chunk(chunk)
+            actions.extend(chunk[: res.steps].tolist())
+        else:
+            for a in chunk:
+                if sim.done:
+                    break
+                sim.step_chunk(a[None])
+                actions.append(a.tolist())
+                video.capture(sim)
+    wall = time.perf_counter() - t0
+    config = dict(config or {})
+    return EpisodeResult(
+        suite=sim.task.suite,
+        task_id=sim.task.task_id,
+        init_state=init_state,
+        instruction=sim.task.instruction,
+        policy=policy.name,
+        success=bool(sim.success),
+        steps=sim.episode_steps,
+        max_steps=sim.task.protocol.max_steps,
+        decisions=decisions,
+        wall_time_s=round(wall, 3),
+        seed=seed,
+        render=sim.render_mode,
+        config=config,
+        config_hash=config_hash(config),
+        provenance=provenance(),
+        actions=actions,
+    )

@@ -1,0 +1,82 @@
+"""Scripted experts behind the `Policy` protocol: they act from privileged state and have no readout."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from vvlaps.errors import ConfigError
+from vvlaps.policies.base import PolicyOutput
+from vvlaps.policies.experts.motion import OPEN
+from vvlaps.policies.experts.pick_place import PickPlace
+from vvlaps.sim.suites import TaskSpec
+from vvlaps.sim.types import CameraSpec, Observation, Scene
+
+Skill = Callable[[Scene, int], "np.ndarray | None"]
+
+
+def plan_object(task: TaskSpec) -> list[Skill]:
+    """libero_object: one `(In <object> basket_1_contain_region)` goal -> one pick-and-place."""
+    return [PickPlace(obj=p[1], target=p[2]) for p in task.problem.goal if p[0] == "in"]
+
+
+PLANNERS: dict[str, Callable[[TaskSpec], list[Skill]]] = {"libero_object": plan_object}
+
+
+class ScriptedExpert:
+    """A privileged-state script for one task; emits 4-action chunks and an empty readout.
+
+    Stateful within an episode (which skill, which phase): call `reset()` at the start of each episode.
+
+    Args:
+        task: the task whose BDDL goal the script achieves.
+        action_noise: std of Gaussian noise added to each arm action (demonstration diversity); 0 = none.
+        seed: seeds the noise.
+    """
+
+    chunk_len = 4
+    readout_dim = 0
+    cameras: tuple[CameraSpec, ...] = ()
+    privileged = True
+
+    def __init__(self, task: TaskSpec, action_noise: float = 0.0, seed: int = 0) -> None:
+        if task.suite not in PLANNERS:
+            raise ConfigError(
+                f"no scripted expert for {task.suite} yet", f"experts exist for: {', '.join(sorted(PLANNERS))}"
+            )
+        self.task = task
+        self.action_noise = action_noise
+        self.seed = seed
+        self.name = "expert" if action_noise == 0 else f"expert(noise={action_noise})"
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self.skills = PLANNERS[self.task.suite](self.task)
+        self.rng = np.random.default_rng(self.seed if seed is None else seed)
+
+    @property
+    def phase(self) -> str:
+        for s in self.skills:
+            if getattr(s, "phase", "done") not in ("done", "failed"):
+                return f"{type(s).__name__}:{s.phase}"
+        return "done"
+
+    def act(self, observations: Sequence[Observation], instruction: str = "") -> PolicyOutput:
+        if len(observations) != 1:
+            raise ConfigError("a scripted expert acts in one episode at a time", "call act() with one observation")
+        scene = observations[0].scene
+        if scene is None:
+            raise ConfigError("the scripted expert needs privileged state", "observe with privileged=True")
+        action = None
+        while self.skills and action is None:
+            action = self.skills[0](scene, self.chunk_len)
+            if action is None:
+                self.skills.pop(0)
+        if action is None:
+            action = np.array([0, 0, 0, 0, 0, 0, OPEN])
+        chunk = np.repeat(action[None], self.chunk_len, axis=0)
+        if self.action_noise > 0:
+            chunk[:, :6] += self.rng.normal(0.0, self.action_noise, size=(self.chunk_len, 6))
+        chunk[:, :6] = np.clip(chunk[:, :6], -1.0, 1.0)
+        return PolicyOutput(chunks=chunk[None].astype(np.float32), readouts=np.zeros((1, 0), np.float32))

@@ -1,0 +1,288 @@
+"""The LIBERO simulator: exact snapshots, physics-only stepping, images rendered only when asked for.
+
+robosuite renders both cameras inside every `env.step` (~100 ms); a policy looks once per 4-step chunk. Here
+the env is built without camera observables and without a GL context; `observe()` renders the cameras it is
+asked for from the current state, creating the GL context on first use. Every robosuite observable is
+disabled while stepping: `observe()` reads proprio from the env's own sensor functions at the current state.
+
+(robosuite's `env.step` returns observations sampled one 2 ms substep before the end of the control step;
+`observe()` always describes the state the simulator is in, so equal states give equal observations.)
+"""
+
+from __future__ import annotations
+
+import atexit
+import weakref
+from collections.abc import Sequence
+
+import numpy as np
+
+from vvlaps.errors import ConfigError, EpisodeFinishedError, StateMismatchError
+from vvlaps.sim import gl
+from vvlaps.sim.fast_render import FastRenderConfig, apply_fast_render
+from vvlaps.sim.state import SimState
+from vvlaps.sim.suites import TaskSpec
+from vvlaps.sim.types import DEFAULT_CAMERAS, CameraSpec, Observation, RenderMode, Scene, StepResult
+
+# No episode under any protocol gets near this; we track the step limit ourselves.
+_HORIZON = 1_000_000
+_PROPRIO_SENSORS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "robot0_joint_pos")
+_LIVE: weakref.WeakSet[LiberoSimulator] = weakref.WeakSet()
+_ATEXIT_REGISTERED = False
+
+
+def _close_all() -> None:
+    for sim in list(_LIVE):
+        sim.close()
+
+
+def _register_atexit() -> None:
+    # robosuite terminates the EGL display in an atexit hook registered when the first context is made; ours is
+    # registered after it, so (atexit being LIFO) our contexts are freed first and exit is quiet.
+    global _ATEXIT_REGISTERED
+    if not _ATEXIT_REGISTERED:
+        atexit.register(_close_all)
+        _ATEXIT_REGISTERED = True
+
+
+class LiberoSimulator:
+    """One LIBERO task in one process. Not thread-safe; create one per worker.
+
+    Args:
+        task: the task (see `vvlaps.sim.suites.get_task`).
+        render: ``"exact"`` (LIBERO's look) or ``"fast"`` (no MSAA, simplified visual meshes).
+        layout_seed: seeds robosuite's placement samplers on `reset`; fixes the fixture layout (fixed init states
+            only set qpos/qvel, and LIBERO moves fixtures such as cabinets by ±1 cm at reset).
+    """
+
+    def __init__(
+        self,
+        task: TaskSpec,
+        render: RenderMode = "exact",
+        layout_seed: int = 0,
+        fast_render: FastRenderConfig | None = None,
+    ) -> None:
+        if render not in ("exact", "fast"):
+            raise ConfigError(f"unknown render mode '{render}'", "use --render exact or --render fast")
+        self.task = task
+        self.render_mode: RenderMode = render
+        self.layout_seed = layout_seed
+        self._fast_cfg = fast_render or FastRenderConfig()
+        self._wrapper = None  # libero ControlEnv, built on first use
+        self._render_ctx = None
+        self._success = False
+        _LIVE.add(self)
+
+    # ------------------------------------------------------------------ env lifecycle
+    @property
+    def env(self):
+        """The robosuite env (built lazily: ~1 s and ~0.8 GB without a GL context)."""
+        if self._wrapper is None:
+            self._wrapper = self._build()
+        return self._wrapper.env
+
+    def _build(self):
+        from libero.libero.envs.env_wrapper import ControlEnv
+
+        wrapper = ControlEnv(
+            bddl_file_name=self.task.bddl_file,
+            use_camera_obs=False,
+            has_offscreen_renderer=False,
+            hard_reset=False,  # keep one model: reset re-samples placements without recompiling (0.15 s vs 2.3 s)
+            ignore_done=True,
+            horizon=_HORIZON,
+        )
+        for obs in wrapper.env._observables.values():
+            obs.set_enabled(False)
+        return wrapper
+
+    def close(self) -> None:
+        if self._render_ctx is not None:
+            ctx, self._render_ctx = self._render_ctx, None
+            try:
+                ctx.gl_ctx.make_current()
+                ctx.con.free()
+                ctx.gl_ctx.free()  # sets its handle to None, so robosuite's __del__ later does nothing
+            except Exception:  # a display already torn down: nothing left to free
+                pass
+        if self._wrapper is not None:
+            self._wrapper.env.sim._render_context_offscreen = None
+            self._wrapper = None
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, init_state_id: int) -> SimState:
+        """Start the episode at fixed init state ``init_state_id`` and run the protocol's wait steps.
+
+        Same calls as LIBERO's own evaluation: ``env.reset()``, ``set_init_state``, then the wait action.
+        """
+        init = self.task.init_state(init_state_id)
+        self._reset_env(self.layout_seed)
+        env = self.env
+        if init.shape != (1 + env.sim.model.nq + env.sim.model.nv,):
+            raise StateMismatchError(f"init state of length {len(init)} does not fit {self.task.key}")
+        self._wrapper.set_state(init)
+        env.sim.forward()
+        env._post_process()
+        return self._wait()
+
+    def reset_random(self, seed: int) -> SimState:
+        """Start an episode from a fresh random placement (``env.reset()`` seeded), never a fixed init state."""
+        self._reset_env(seed)
+        return self._wait()
+
+    def _reset_env(self, seed: int) -> None:
+        env = self.env
+        rng_state = np.random.get_state()  # robosuite's samplers draw from the global RNG: seed it, then put it back
+        try:
+            np.random.seed(seed)
+            self._wrapper.reset()
+        finally:
+            np.random.set_state(rng_state)
+        # A soft reset keeps the gripper model, whose integrated command would carry over from the last
+        # episode; LIBERO's hard reset rebuilds it at zero.
+        env.robots[0].gripper.current_action = np.zeros(env.robots[0].gripper.dof)
+        env.timestep, env.cur_time, env.done = 0, 0.0, False
+        self._success = False
+
+    def _wait(self) -> SimState:
+        proto = self.task.protocol
+        action = np.asarray(proto.wait_action, dtype=np.float64)
+        for _ in range(proto.wait_steps):
+            self.env.step(action)
+        self._success = bool(self.env._check_success())
+        return self.snapshot()
+
+    @property
+    def episode_steps(self) -> int:
+        return int(self.env.timestep) - self.task.protocol.wait_steps
+
+    @property
+    def done(self) -> bool:
+        return self._success or self.episode_steps >= self.task.protocol.max_steps
+
+    @property
+    def success(self) -> bool:
+        return self._success
+
+    # ------------------------------------------------------------------ snapshot / restore
+    def snapshot(self) -> SimState:
+        import mujoco
+
+        env = self.env
+        m, d = env.sim.model._model, env.sim.data._data
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        physics = np.empty(mujoco.mj_stateSize(m, spec))
+        mujoco.mj_getState(m, d, physics, spec)
+        robot = env.robots[0]
+        return SimState(
+            task_key=self.task.key,
+            physics=physics,
+            body_pos=m.body_pos,
+            body_quat=m.body_quat,
+            gripper_action=robot.gripper.current_action,
+            goal_pos=robot.controller.goal_pos,
+            goal_ori=robot.controller.goal_ori,
+            timestep=int(env.timestep),
+            cur_time=float(env.cur_time),
+            success=self._success,
+        )
+
+    def restore(self, state: SimState) -> None:
+        """Put the env exactly into ``state``; the next steps replay bit-identically."""
+        import mujoco
+
+        if state.task_key != self.task.key:
+            raise StateMismatchError(
+                f"a snapshot of {state.task_key} cannot be restored into {self.task.key}",
+                "restore states only into a simulator of the task they were taken in",
+            )
+        env = self.env
+        m, d = env.sim.model._model, env.sim.data._data
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        if state.physics.shape != (mujoco.mj_stateSize(m, spec),) or state.body_pos.shape != m.body_pos.shape:
+            raise StateMismatchError(f"snapshot does not match the model of {self.task.key}")
+        m.body_pos[:] = state.body_pos
+        m.body_quat[:] = state.body_quat
+        mujoco.mj_setState(m, d, state.physics, spec)
+        robot = env.robots[0]
+        robot.gripper.current_action = np.array(state.gripper_action)
+        robot.controller.goal_pos = np.array(state.goal_pos)
+        robot.controller.goal_ori = np.array(state.goal_ori)
+        # The controller caches kinematics and refreshes them only when flagged: after env.reset() the flag is
+        # clear and the cache holds the reset pose, so a restored state would be stepped with stale kinematics.
+        robot.controller.new_update = True
+        env.timestep, env.cur_time, env.done = state.timestep, state.cur_time, False
+        env.sim.forward()
+        env._post_process()  # re-derives state-dependent visuals, e.g. a stove burner's colour
+        self._success = state.success
+
+    # ------------------------------------------------------------------ stepping
+    def step_chunk(self, actions: np.ndarray) -> StepResult:
+        """Execute up to ``len(actions)`` actions; stop early at success or at the protocol's step limit."""
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.ndim == 1:
+            actions = actions[None]
+        if actions.ndim != 2 or actions.shape[1] != 7:
+            raise ConfigError(f"actions must have shape [k, 7], got {list(actions.shape)}")
+        if not np.all(np.isfinite(actions)):
+            raise ConfigError("actions contain NaN or inf", "check the policy's output")
+        if self.done:
+            why = "succeeded" if self._success else f"reached its step limit ({self.task.protocol.max_steps})"
+            raise EpisodeFinishedError(
+                f"cannot step {self.task.key}: the episode already {why}", "reset or restore a state first"
+            )
+        env, steps, reward = self.env, 0, 0.0
+        limit = self.task.protocol.max_steps - self.episode_steps
+        for a in actions[:limit]:
+            _, reward, _, _ = env.step(a)
+            steps += 1
+            if reward > 0:  # LIBERO's reward is 1.0 exactly when `_check_success()` holds
+                self._success = True
+                break
+        # mj_step leaves body poses from before its last integration; recompute them from the state so that
+        # everything read or rendered now is a function of the snapshot alone (robosuite's own step calls
+        # forward() before every substep, so this changes no physics).
+        env.sim.forward()
+        return StepResult(steps=steps, success=self._success, done=self.done, reward=float(reward))
+
+    # ------------------------------------------------------------------ observations
+    def observe(self, cameras: Sequence[CameraSpec] = DEFAULT_CAMERAS, privileged: bool = False) -> Observation:
+        from robosuite.utils import transform_utils as T
+
+        env = self.env
+        sensors = {n: env._observables[n]._sensor({}) for n in _PROPRIO_SENSORS}
+        images = {c.name: self.render(c) for c in cameras}
+        return Observation(
+            images=images,
+            ee_pos=np.asarray(sensors["robot0_eef_pos"], dtype=np.float64),
+            ee_axis_angle=np.asarray(T.quat2axisangle(sensors["robot0_eef_quat"]), dtype=np.float64),
+            gripper_qpos=np.asarray(sensors["robot0_gripper_qpos"], dtype=np.float64),
+            joint_pos=np.asarray(sensors["robot0_joint_pos"], dtype=np.float64),
+            state=self.snapshot(),
+            scene=self.scene() if privileged else None,
+        )
+
+    def render(self, camera: CameraSpec, policy_view: bool = True) -> np.ndarray:
+        """uint8[H, W, 3] from ``camera`` at the current state; rotated 180° unless ``policy_view`` is False."""
+        ctx = self._context()
+        ctx.gl_ctx.make_current()  # several simulators may share a process (tests, the benchmark)
+        raw = self.env.sim.render(camera_name=camera.name, width=camera.width, height=camera.height)
+        return np.ascontiguousarray(raw[::-1, ::-1]) if policy_view else raw
+
+    def _context(self):
+        if self._render_ctx is None:
+            sim = self.env.sim
+            if self.render_mode == "fast":
+                apply_fast_render(sim.model._model, self._fast_cfg)
+            ctx = gl.make_offscreen_context(sim)
+            ctx.vopt.geomgroup[0] = 0  # as robosuite sets it: collision meshes hidden, visual meshes shown
+            ctx.vopt.geomgroup[1] = 1
+            self._render_ctx = ctx
+            _register_atexit()
+        return self._render_ctx
+
+    def scene(self) -> Scene:
+        """Privileged state for scripted experts (object, region and joint poses; grasp contacts)."""
+        from vvlaps.sim.scene import read_scene
+
+        return read_scene(self.env)

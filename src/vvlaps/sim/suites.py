@@ -1,0 +1,130 @@
+"""LIBERO suites, tasks, fixed init states and the evaluation protocol.
+
+Nothing here imports robosuite or creates an env, so listing tasks is instant.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import os
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from vvlaps.errors import OutOfRangeError, UnknownSuiteError
+from vvlaps.sim.bddl import BddlProblem, read_bddl
+
+# Max control steps after the wait steps. "libero" is the standard LIBERO evaluation (as in openvla, lerobot's
+# `TASK_SUITE_MAX_STEPS`, the V-VLAPS paper); "vlaps" is what the public VLAPS code used.
+MAX_STEPS: dict[str, dict[str, int]] = {
+    "libero": {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520, "libero_90": 400},
+    "vlaps": {"libero_spatial": 400, "libero_object": 400, "libero_goal": 600, "libero_10": 800, "libero_90": 800},
+}
+StepLimits = Literal["libero", "vlaps"]
+SUITES: tuple[str, ...] = ("libero_object", "libero_spatial", "libero_goal", "libero_10", "libero_90")
+
+# After reset + init state, LIBERO evaluations let objects settle for 10 steps with the gripper open.
+WAIT_STEPS = 10
+WAIT_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How an episode is run: settle for ``wait_steps``, then at most ``max_steps`` policy-controlled steps."""
+
+    max_steps: int
+    wait_steps: int = WAIT_STEPS
+    wait_action: tuple[float, ...] = tuple(WAIT_ACTION.tolist())
+
+    @classmethod
+    def for_suite(cls, suite: str, limits: StepLimits = "libero") -> Protocol:
+        check_suite(suite)
+        if limits not in MAX_STEPS:
+            raise UnknownSuiteError(f"unknown step limits '{limits}'; choose one of: {', '.join(MAX_STEPS)}")
+        return cls(max_steps=MAX_STEPS[limits][suite])
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One LIBERO task: where its BDDL and init states live and what it asks for."""
+
+    suite: str
+    task_id: int
+    name: str
+    instruction: str
+    bddl_file: str
+    num_init_states: int
+    protocol: Protocol = field(compare=False)
+
+    @property
+    def key(self) -> str:
+        return f"{self.suite}/{self.task_id}"
+
+    @property
+    def problem(self) -> BddlProblem:
+        """The task's BDDL goal predicates, objects of interest, objects and fixtures."""
+        return read_bddl(self.bddl_file)
+
+    def init_state(self, init_state_id: int) -> np.ndarray:
+        """The flattened MuJoCo state (time, qpos, qvel) of fixed init state ``init_state_id``."""
+        states = _init_states(self.suite, self.task_id)
+        if not 0 <= init_state_id < len(states):
+            raise OutOfRangeError(
+                f"init state {init_state_id} is out of range for {self.key}",
+                f"valid init-state ids are 0-{len(states) - 1}",
+            )
+        return np.array(states[init_state_id], dtype=np.float64)
+
+
+def check_suite(suite: str) -> None:
+    if suite not in SUITES:
+        raise UnknownSuiteError(f"unknown suite '{suite}'; choose one of: {', '.join(SUITES)}")
+
+
+@functools.cache
+def _benchmark(suite: str):
+    check_suite(suite)
+    from libero.libero import benchmark
+
+    with contextlib.redirect_stdout(io.StringIO()):  # LIBERO prints the task order on construction
+        return benchmark.get_benchmark_dict()[suite]()
+
+
+@functools.cache
+def _init_states(suite: str, task_id: int) -> np.ndarray:
+    states = np.asarray(_benchmark(suite).get_task_init_states(task_id), dtype=np.float64)
+    states.flags.writeable = False
+    return states
+
+
+def num_tasks(suite: str) -> int:
+    return _benchmark(suite).n_tasks
+
+
+def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpec:
+    """The task ``task_id`` of ``suite``; raises a one-line error naming the valid range."""
+    bench = _benchmark(suite)
+    if not 0 <= task_id < bench.n_tasks:
+        raise OutOfRangeError(
+            f"task {task_id} is out of range for {suite}", f"valid task ids are 0-{bench.n_tasks - 1}"
+        )
+    from libero.libero import get_libero_path
+
+    task = bench.get_task(task_id)
+    bddl = os.path.join(get_libero_path("bddl_files"), task.problem_folder, task.bddl_file)
+    return TaskSpec(
+        suite=suite,
+        task_id=task_id,
+        name=task.name,
+        instruction=task.language,
+        bddl_file=bddl,
+        num_init_states=len(_init_states(suite, task_id)),
+        protocol=Protocol.for_suite(suite, limits),
+    )
+
+
+def list_tasks(suite: str) -> list[TaskSpec]:
+    return [get_task(suite, i) for i in range(num_tasks(suite))]

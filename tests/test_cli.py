@@ -1,0 +1,71 @@
+"""The `vvlaps` command end to end: tasks, one episode with video and JSON, the expert evaluation."""
+
+from __future__ import annotations
+
+import json
+
+import imageio.v2 as imageio
+
+from test_errors import vvlaps
+
+
+def test_tasks_lists_every_suite():
+    proc = vvlaps("tasks")
+    assert proc.returncode == 0, proc.stderr
+    for suite in ("libero_object", "libero_spatial", "libero_goal", "libero_10", "libero_90"):
+        assert suite in proc.stdout
+    one = vvlaps("tasks", "--suite", "libero_goal")
+    assert "open the middle drawer of the cabinet" in one.stdout and "libero_object" not in one.stdout
+
+
+def test_run_writes_video_and_result(tmp_path):
+    video, out = tmp_path / "ep.mp4", tmp_path / "ep.json"
+    proc = vvlaps(
+        "run",
+        "--suite",
+        "libero_object",
+        "--task",
+        "0",
+        "--init-state",
+        "0",
+        "--policy",
+        "expert",
+        "--render",
+        "fast",
+        "--video",
+        str(video),
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "SUCCESS" in proc.stdout and "libero_object/0 init 0" in proc.stdout
+    rec = json.loads(out.read_text())
+    assert rec["success"] is True and 0 < rec["steps"] < rec["max_steps"] == 280
+    assert len(rec["actions"]) == rec["steps"]
+    assert rec["config"]["render"] == "fast" and rec["config_hash"]
+    assert rec["provenance"]["git_revision"] and rec["provenance"]["packages"]["mujoco"] != "not installed"
+    frames = imageio.mimread(video, memtest=False)
+    assert len(frames) == rec["steps"] + 1 and frames[0].shape == (256, 512, 3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.json", "ep.mp4"]
+
+
+def test_experts_eval_table_and_json(tmp_path):
+    out = tmp_path / "experts.json"
+    proc = vvlaps(
+        "experts",
+        "eval",
+        "--suite",
+        "libero_object",
+        "--tasks",
+        "3",
+        "--init-states",
+        "0,5",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "2/2" in proc.stdout
+    rec = json.loads(out.read_text())
+    assert rec["success_rate"] == 1.0 and rec["tasks"][0]["episodes"] == 2 and not rec["random_reset"]

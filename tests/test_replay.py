@@ -1,0 +1,96 @@
+"""Bit-exact replay on the first task of every suite: states, low-dim observations and both camera images."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from vvlaps.sim import SUITES, make_simulator
+from vvlaps.sim.replay import replay, replay_in_fresh_process
+
+
+def _chunks(seed: int) -> list[np.ndarray]:
+    """Three chunks with rotation deltas, then three with rotation exactly zero (OSC keeps its old goal then)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(6):
+        c = rng.uniform(-0.6, 0.6, size=(4, 7))
+        c[:, 6] = 1.0 if i % 2 else -1.0
+        if i >= 3:
+            c[:, 3:6] = 0.0
+        out.append(c)
+    return out
+
+
+def assert_same(a, b) -> None:
+    assert len(a) == len(b)
+    for oa, ob in zip(a, b, strict=True):
+        assert oa.state == ob.state, "snapshots differ"
+        for name in ("ee_pos", "ee_axis_angle", "gripper_qpos", "joint_pos"):
+            np.testing.assert_array_equal(getattr(oa, name), getattr(ob, name), err_msg=name)
+        assert oa.images.keys() == ob.images.keys()
+        for cam in oa.images:
+            np.testing.assert_array_equal(oa.images[cam], ob.images[cam], err_msg=cam)
+
+
+@pytest.mark.parametrize("suite", SUITES)
+def test_bit_exact_replay(suite):
+    sim = make_simulator(suite, 0)
+    try:
+        root = sim.reset(0)
+        chunks = _chunks(seed=len(suite))
+        reference = replay(sim, root, chunks)
+        mid = reference[2].state  # a state in the middle of the episode, after rotating chunks
+        assert reference[-1].state != root, "the chunks must move something"
+
+        # Restore into an env that has just simulated something else.
+        sim.step_chunk(np.tile([0.3, -0.3, 0.2, 0.1, 0.0, -0.1, 1.0], (4, 1)))
+        assert_same(replay(sim, root, chunks), reference)
+
+        # Restore twice in a row.
+        sim.restore(mid)
+        assert_same(replay(sim, root, chunks), reference)
+
+        # Restore into a freshly reset env (its controller still caches the reset pose).
+        sim.reset(1)
+        assert_same(replay(sim, root, chunks), reference)
+        assert_same(replay(sim, mid, chunks[3:]), reference[3:])
+
+        # A pickled snapshot, restored in a second process with its own, differently reset env.
+        restored = pickle.loads(pickle.dumps(root))
+        assert restored == root and restored.digest() == root.digest()
+        assert_same(replay_in_fresh_process(sim, restored, chunks, other_init=2), reference)
+    finally:
+        sim.close()
+
+
+def test_state_only_replay_diverges(object_sim):
+    """Why SimState carries more than (time, qpos, qvel): restoring only those does not replay."""
+    import mujoco
+
+    sim = object_sim
+    sim.reset(0)
+    chunks = _chunks(seed=1)
+    for c in chunks[:3]:
+        sim.step_chunk(c)
+    state = sim.snapshot()
+    expected = replay(sim, state, chunks[3:], cameras=())
+    sim.reset(4)
+    m, d = sim.env.sim.model._model, sim.env.sim.data._data
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    full = np.array(state.physics)
+    sizes = [
+        mujoco.mj_stateSize(m, s)
+        for s in (mujoco.mjtState.mjSTATE_TIME, mujoco.mjtState.mjSTATE_QPOS, mujoco.mjtState.mjSTATE_QVEL)
+    ]
+    partial = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, partial, spec)
+    n = sum(sizes)
+    partial[:n] = full[:n]  # only time, qpos, qvel (what env.get_sim_state() holds)
+    mujoco.mj_setState(m, d, partial, spec)
+    sim.env.timestep = state.timestep
+    sim.env.sim.forward()
+    got = [sim.step_chunk(c) and sim.snapshot() for c in chunks[3:]]
+    assert not all(g == e.state for g, e in zip(got, expected, strict=True))
