@@ -17,3 +17,33 @@ def object_sim():
     sim = make_simulator("libero_object", 0)
     yield sim
     sim.close()
+
+
+def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, seed: int = 0):
+    """A real, untrained compact VLA with a small readout. Its instruction embeddings are random unit vectors,
+    stored like a checkpoint's, so no text model is loaded."""
+    import numpy as np
+    import torch
+
+    from vvlaps.policies.compact import Checkpoint, CompactConfig, CompactPolicy, CompactVLA
+    from vvlaps.policies.compact.checkpoint import Normalizer
+
+    cfg = CompactConfig(image_size=image_size, cnn_channels=(8, 8, 16), tokens_per_side=2, d_model=32, n_layers=1,
+                        n_heads=2, readout_dim=readout_dim, head_hidden=32)
+    torch.manual_seed(seed)
+    model = CompactVLA(cfg).eval()
+    rng = np.random.default_rng(seed)
+    emb = rng.normal(size=(len(instructions), cfg.text_dim)).astype(np.float32)
+    emb /= np.linalg.norm(emb, axis=1, keepdims=True)
+    norm = Normalizer(np.zeros(8, np.float32), np.ones(8, np.float32), np.zeros(6, np.float32),
+                      np.full(6, 0.5, np.float32))
+    return CompactPolicy(Checkpoint(cfg, norm, list(instructions), emb, model), name="compact:tiny-untrained")
+
+
+@pytest.fixture(scope="module")
+def public_library():
+    from pathlib import Path
+
+    from vvlaps.search.library import ChunkLibrary
+
+    return ChunkLibrary.load(Path(__file__).resolve().parents[2] / "shared" / "data" / "vlaps_octo_2000_medoids.npy")

@@ -1,12 +1,14 @@
-"""Policy specs on the command line: ``expert``, ``expert:noise=0.1`` (later ``compact:DIR``, ``octo:PATH@STEP``)."""
+"""Policy specs on the command line: ``expert[:noise=0.1]``, ``compact[:DIR]``, ``octo:PATH[@STEP]``."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from vvlaps.errors import ConfigError
 from vvlaps.policies.base import Policy
 from vvlaps.sim.suites import TaskSpec
 
-KINDS = ("expert",)
+KINDS = ("expert", "compact (the shipped checkpoint)", "compact:DIR", "octo:PATH[@STEP]")
 
 
 def _options(text: str) -> dict[str, str]:
@@ -19,6 +21,32 @@ def _options(text: str) -> dict[str, str]:
     return out
 
 
+def shipped_checkpoint(name: str = "compact_libero_object") -> Path:
+    """The compact-VLA checkpoint committed with the package (see MODEL_CARD.md beside it)."""
+    return Path(__file__).resolve().parent.parent / "assets" / name
+
+
+def _beside(policy: Policy, name: str, what: str, flag: str) -> Path:
+    root = getattr(policy, "checkpoint_dir", None)
+    if root is None or not (Path(root) / name).exists():
+        raise ConfigError(f"{policy.name} has no {what} shipped beside it", f"pass {flag}")
+    return Path(root) / name
+
+
+def default_library(policy: Policy) -> Path:
+    """The action-chunk library built from this policy's own successful rollouts, stored beside its checkpoint."""
+    return _beside(policy, "library.npy", "action-chunk library", "--library FILE.npy")
+
+
+def default_value_head(policy: Policy) -> Path:
+    return _beside(policy, "value_head", "value head", "--value DIR")
+
+
+def default_render_mode(policy: Policy) -> str:
+    """A learned policy must run in the render mode it was trained in; experts do not look at images."""
+    return getattr(policy, "render_mode", "exact")
+
+
 def make_policy(spec: str, task: TaskSpec, seed: int = 0) -> Policy:
     kind, _, rest = spec.partition(":")
     if kind == "expert":
@@ -29,4 +57,12 @@ def make_policy(spec: str, task: TaskSpec, seed: int = 0) -> Policy:
         if unknown:
             raise ConfigError(f"unknown expert option(s) {sorted(unknown)}", "the expert takes noise=<std>")
         return ScriptedExpert(task, action_noise=float(opts.get("noise", 0.0)), seed=seed)
+    if kind == "compact":
+        from vvlaps.policies.compact import CompactPolicy
+
+        return CompactPolicy.load(rest or shipped_checkpoint())
+    if kind == "octo":
+        from vvlaps.policies.octo import make_octo_policy
+
+        return make_octo_policy(rest, task, seed=seed)
     raise ConfigError(f"unknown policy '{spec}'", f"choose one of: {', '.join(KINDS)}")

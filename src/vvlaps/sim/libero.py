@@ -12,6 +12,7 @@ disabled while stepping: `observe()` reads proprio from the env's own sensor fun
 from __future__ import annotations
 
 import atexit
+import contextlib
 import weakref
 from collections.abc import Sequence
 
@@ -108,6 +109,12 @@ class LiberoSimulator:
         if self._wrapper is not None:
             self._wrapper.env.sim._render_context_offscreen = None
             self._wrapper = None
+
+    def __del__(self) -> None:
+        # Free the GL context while the EGL display is still up: robosuite's own __del__ runs at interpreter
+        # shutdown, after the display is terminated, and prints errors.
+        with contextlib.suppress(Exception):
+            self.close()
 
     # ------------------------------------------------------------------ episodes
     def reset(self, init_state_id: int) -> SimState:

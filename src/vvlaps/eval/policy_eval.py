@@ -1,0 +1,62 @@
+"""Reactive evaluation of a policy on the fixed init states under the protocol (`vvlaps eval-policy`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from vvlaps.eval.parallel import run_parallel, worker_simulator
+
+_POLICIES: dict[tuple[str, str], object] = {}
+
+
+@dataclass(frozen=True)
+class PolicyJob:
+    suite: str
+    task_id: int
+    init_state: int
+    policy: str  # a registry spec, e.g. "compact:DIR"
+    render: str
+    seed: int = 0
+
+
+def worker_policy(spec: str, task):
+    """This process's policy for ``spec`` (loaded once: a checkpoint load costs a second or more)."""
+    from vvlaps.policies.registry import make_policy
+
+    if spec.startswith("expert"):
+        return make_policy(spec, task)  # experts are per task
+    key = (spec, "")
+    if key not in _POLICIES:
+        _POLICIES[key] = make_policy(spec, task)
+    return _POLICIES[key]
+
+
+def run_policy_job(job: PolicyJob):
+    from vvlaps.eval.runner import run_episode
+
+    sim = worker_simulator(job.suite, job.task_id, job.render)
+    policy = worker_policy(job.policy, sim.task)
+    res = run_episode(sim, policy, job.init_state, seed=job.seed)
+    res.actions = []  # keep results small; `vvlaps run --out` records actions
+    return res
+
+
+def evaluate_policy(jobs: list[PolicyJob], workers: int, progress: bool = True):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    results = {}
+    with Progress(
+        TextColumn("[bold]episodes"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[rate]}"),
+        TimeRemainingColumn(),
+        disable=not progress,
+    ) as bar:
+        tid = bar.add_task("episodes", total=len(jobs), rate="")
+        ok = 0
+        for job, res in run_parallel(run_policy_job, jobs, workers):
+            results[job] = res
+            ok += res.success
+            bar.update(tid, advance=1, rate=f"{ok}/{len(results)} ok")
+    return [(j, results[j]) for j in jobs]

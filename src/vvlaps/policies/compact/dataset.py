@@ -1,0 +1,117 @@
+"""Behaviour-cloning data: frames of LIBERO-layout hdf5 files, with the next H actions as the target chunk."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vvlaps.data.hdf5 import DemoFile, policy_view
+from vvlaps.errors import ConfigError
+from vvlaps.policies.compact.checkpoint import Normalizer
+
+IMAGE_KEYS = ("agentview_rgb", "eye_in_hand_rgb")  # -> agentview, robot0_eye_in_hand
+
+
+@dataclass
+class BCData:
+    """All frames in memory. images: uint8[N, 2, 3, S, S] (policy view); targets index frames of one demo."""
+
+    images: torch.Tensor
+    proprio: np.ndarray  # float32[N, 8]
+    actions: np.ndarray  # float32[N, 7]
+    text_index: np.ndarray  # int64[N] into instructions
+    chunk_index: np.ndarray  # int64[N, H]: frames whose actions form the target chunk (clipped at the demo end)
+    chunk_mask: np.ndarray  # bool[N, H]: False past the demo end
+    instructions: list[str]
+    num_demos: int
+    fingerprint: str
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def normalizer(self) -> Normalizer:
+        return Normalizer(
+            proprio_mean=self.proprio.mean(0),
+            proprio_std=np.maximum(self.proprio.std(0), 1e-3),
+            action_mean=self.actions[:, :6].mean(0),
+            action_std=np.maximum(self.actions[:, :6].std(0), 1e-2),
+        )
+
+
+def _resize(frames: np.ndarray, size: int) -> np.ndarray:
+    if frames.shape[1] == size and frames.shape[2] == size:
+        return frames
+    t = torch.from_numpy(frames).permute(0, 3, 1, 2).float()
+    t = torch.nn.functional.interpolate(t, size=(size, size), mode="bilinear", antialias=True, align_corners=False)
+    return t.round().clamp(0, 255).byte().permute(0, 2, 3, 1).numpy()
+
+
+def load_bc_data(
+    paths: Sequence[str | Path], image_size: int, chunk_len: int, max_demos_per_task: int | None = None
+) -> BCData:
+    """Read every demo of every file (official LIBERO files too); at most ``max_demos_per_task`` per instruction."""
+    imgs, prop, acts, tidx, cidx, cmask = [], [], [], [], [], []
+    instructions: list[str] = []
+    per_text: dict[str, int] = {}
+    offset, n_demos = 0, 0
+    fp = hashlib.blake2b(digest_size=8)
+    for path in paths:
+        with DemoFile(path) as f:
+            for ref in f.refs():
+                if max_demos_per_task is not None and per_text.get(ref.instruction, 0) >= max_demos_per_task:
+                    continue
+                per_text[ref.instruction] = per_text.get(ref.instruction, 0) + 1
+                g = f.demo_group(ref.key)
+                obs = g["obs"]
+                missing = [k for k in (*IMAGE_KEYS, "ee_states", "gripper_states") if k not in obs]
+                if missing:
+                    raise ConfigError(f"{path}:{ref.key} lacks obs/{missing[0]}", "a LIBERO-layout file has it")
+                views = [policy_view(_resize(obs[k][()], image_size)) for k in IMAGE_KEYS]
+                frames = np.stack(views, axis=1).transpose(0, 1, 4, 2, 3)  # [T, 2, 3, S, S]
+                a = g["actions"][()].astype(np.float32)
+                t = len(a)
+                if t == 0:
+                    continue
+                if ref.instruction not in instructions:
+                    instructions.append(ref.instruction)
+                imgs.append(torch.from_numpy(np.ascontiguousarray(frames)))
+                prop.append(np.concatenate([obs["ee_states"][()], obs["gripper_states"][()]], 1).astype(np.float32))
+                acts.append(a)
+                tidx.append(np.full(t, instructions.index(ref.instruction)))
+                k = np.arange(t)[:, None] + np.arange(chunk_len)[None]
+                cidx.append(offset + np.minimum(k, t - 1))
+                cmask.append(k < t)
+                fp.update(a.tobytes())
+                offset += t
+                n_demos += 1
+    if not acts:
+        raise ConfigError(f"no demonstrations found in {', '.join(map(str, paths))}", "check the --data files")
+    return BCData(
+        images=torch.cat(imgs),
+        proprio=np.concatenate(prop),
+        actions=np.concatenate(acts),
+        text_index=np.concatenate(tidx),
+        chunk_index=np.concatenate(cidx),
+        chunk_mask=np.concatenate(cmask),
+        instructions=instructions,
+        num_demos=n_demos,
+        fingerprint=fp.hexdigest(),
+    )
+
+
+def random_shift(images: torch.Tensor, pad: int, gen: torch.Generator) -> torch.Tensor:
+    """DrQ-style augmentation: replicate-pad by ``pad`` and crop back at a random offset, per image."""
+    if pad <= 0:
+        return images
+    b, c, ch, h, w = images.shape
+    flat = images.reshape(b * c, ch, h, w)
+    padded = torch.nn.functional.pad(flat, (pad, pad, pad, pad), mode="replicate")
+    ox = torch.randint(0, 2 * pad + 1, (b * c,), generator=gen)
+    oy = torch.randint(0, 2 * pad + 1, (b * c,), generator=gen)
+    out = torch.stack([padded[i, :, oy[i] : oy[i] + h, ox[i] : ox[i] + w] for i in range(b * c)])
+    return out.reshape(b, c, ch, h, w)

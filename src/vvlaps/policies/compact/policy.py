@@ -1,0 +1,76 @@
+"""`CompactPolicy`: the compact VLA behind the `Policy` protocol (batched, deterministic, with a readout)."""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vvlaps.errors import ConfigError
+from vvlaps.policies.base import PolicyOutput
+from vvlaps.policies.compact import text as text_encoder
+from vvlaps.policies.compact.checkpoint import Checkpoint, load_checkpoint
+from vvlaps.sim.types import CameraSpec, Observation
+
+
+def images_tensor(batch: Sequence[dict[str, np.ndarray]], cameras: Sequence[str]) -> torch.Tensor:
+    """uint8 HWC images (policy view) -> float [B, n_cams, 3, H, W] in 0-255."""
+    arr = np.stack([np.stack([obs[c] for c in cameras]) for obs in batch])  # [B, C, H, W, 3]
+    return torch.from_numpy(arr).permute(0, 1, 4, 2, 3).float()
+
+
+class CompactPolicy:
+    """The built-in VLA. ``act`` maps observations to 4x7 chunks (gripper ±1) and 768-d readouts."""
+
+    privileged = False
+
+    def __init__(
+        self, ckpt: Checkpoint, name: str | None = None, threads: int | None = None, checkpoint_dir: Path | None = None
+    ) -> None:
+        self.ckpt = ckpt
+        self.checkpoint_dir = checkpoint_dir
+        self.cfg = ckpt.config
+        self.model = ckpt.model.eval()
+        self.chunk_len = self.cfg.chunk_len
+        self.readout_dim = self.cfg.readout_dim
+        self.render_mode = self.cfg.render_mode
+        self.cameras = tuple(CameraSpec(c, self.cfg.image_size, self.cfg.image_size) for c in self.cfg.cameras)
+        digest = hashlib.blake2b(digest_size=4)
+        for v in self.model.state_dict().values():
+            digest.update(v.numpy().tobytes()[:4096])
+        self.name = name or f"compact:{digest.hexdigest()}"
+        self._known = ckpt.known_texts()
+        norm = ckpt.normalizer
+        self._p_mean, self._p_std = torch.from_numpy(norm.proprio_mean), torch.from_numpy(norm.proprio_std)
+        self._a_mean, self._a_std = torch.from_numpy(norm.action_mean), torch.from_numpy(norm.action_std)
+        if threads:
+            torch.set_num_threads(threads)
+
+    @classmethod
+    def load(cls, path: str | Path) -> CompactPolicy:
+        path = Path(path)
+        return cls(load_checkpoint(path), name=f"compact:{path.name}", checkpoint_dir=path)
+
+    def text_embedding(self, instruction: str) -> np.ndarray:
+        return text_encoder.encode([instruction], known=self._known)[0]
+
+    @torch.no_grad()
+    def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput:
+        if not observations:
+            raise ConfigError("act() needs at least one observation")
+        for obs in observations:
+            missing = [c.name for c in self.cameras if c.name not in obs.images]
+            if missing:
+                raise ConfigError(f"observation lacks camera(s) {missing}", "observe with the policy's `cameras`")
+        images = images_tensor([o.images for o in observations], self.cfg.cameras)
+        proprio = torch.from_numpy(np.stack([o.proprio for o in observations]))
+        proprio = (proprio - self._p_mean) / self._p_std
+        text = torch.from_numpy(self.text_embedding(instruction)).expand(len(observations), -1)
+        arm, grip, readout = self.model(images, proprio, text)
+        arm = (arm * self._a_std + self._a_mean).clamp(-1.0, 1.0)
+        gripper = torch.where(grip > 0, 1.0, -1.0)[..., None]  # LIBERO: +1 closes, -1 opens
+        chunks = torch.cat([arm, gripper], dim=-1)
+        return PolicyOutput(chunks=chunks.numpy().astype(np.float32), readouts=readout.numpy().astype(np.float32))

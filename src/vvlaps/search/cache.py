@@ -1,0 +1,64 @@
+"""Exact-state caches shared by the iterations (and decisions) of a search.
+
+Keys are `SimState.digest()` values, so a hit is a bit-identical state: a deterministic policy gives the same
+output there, a chunk leads to the same successor and a rollout to the same return. Bounded LRU maps keep the
+memory flat over a long episode.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any, Generic, TypeVar
+
+K = TypeVar("K")
+V = TypeVar("V")
+
+
+class LRU(Generic[K, V]):
+    def __init__(self, max_entries: int, enabled: bool = True) -> None:
+        self.max_entries, self.enabled = max_entries, enabled
+        self._d: OrderedDict[K, V] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def get(self, key: K) -> V | None:
+        if not self.enabled:
+            return None
+        v = self._d.get(key)
+        if v is None:
+            self.misses += 1
+            return None
+        self._d.move_to_end(key)
+        self.hits += 1
+        return v
+
+    def put(self, key: K, value: V) -> None:
+        if not self.enabled:
+            return
+        self._d[key] = value
+        self._d.move_to_end(key)
+        while len(self._d) > self.max_entries:
+            self._d.popitem(last=False)
+
+    def __contains__(self, key: K) -> bool:
+        return self.enabled and key in self._d
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+
+@dataclass
+class SearchCaches:
+    """policy: digest -> (chunk, readout, value); transitions: (digest, chunk bytes) -> StepReply without
+    images; rollouts: digest -> (return, actions to success or None)."""
+
+    enabled: bool = True
+    max_entries: int = 40_000
+    policy: LRU[str, Any] = field(init=False)
+    transitions: LRU[tuple[str, bytes], Any] = field(init=False)
+    rollouts: LRU[str, Any] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.policy = LRU(self.max_entries, self.enabled)
+        self.transitions = LRU(self.max_entries, self.enabled)
+        self.rollouts = LRU(self.max_entries, self.enabled)

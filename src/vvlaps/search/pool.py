@@ -1,0 +1,178 @@
+"""Simulator workers for the search: one in-process simulator, or spawned processes that each own an env.
+
+The tree and the policy live in the parent; a worker only restores a snapshot, steps a chunk and (when asked)
+renders the policy's cameras. Every request carries its start state, so any worker can serve any request and a
+replaced worker needs nothing but its (lazily built) env.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import time
+from collections import deque
+from dataclasses import dataclass
+from multiprocessing.connection import Connection, wait
+
+import numpy as np
+
+from vvlaps.sim.state import SimState
+from vvlaps.sim.types import CameraSpec, Observation
+
+
+@dataclass(frozen=True)
+class StepRequest:
+    state: SimState
+    chunk: np.ndarray  # float32[k, 7]
+    cameras: tuple[CameraSpec, ...]
+    observe: bool = True  # render the policy's view after the chunk (skipped at success or the step limit)
+    render_every_step: bool = False  # the reference mode: render both cameras after every control step
+
+
+@dataclass(frozen=True)
+class StepReply:
+    state: SimState
+    steps: int
+    success: bool
+    done: bool
+    obs: Observation | None
+    sim_s: float
+    render_s: float
+
+
+class WorkerDied(Exception):
+    pass
+
+
+def serve(sim, req: StepRequest) -> StepReply:
+    """What a worker does for one request (also used in-process)."""
+    t0 = time.perf_counter()
+    sim.restore(req.state)
+    render_s = 0.0
+    if req.render_every_step:
+        steps, res = 0, None
+        for a in req.chunk:
+            res = sim.step_chunk(a[None])
+            steps += res.steps
+            r0 = time.perf_counter()
+            for cam in req.cameras:
+                sim.render(cam)
+            render_s += time.perf_counter() - r0
+            if res.done:
+                break
+        success, done = res.success, res.done
+    else:
+        res = sim.step_chunk(req.chunk)
+        steps, success, done = res.steps, res.success, res.done
+    state = sim.snapshot()
+    sim_s = time.perf_counter() - t0 - render_s
+    obs = None
+    if req.observe and not done:
+        r0 = time.perf_counter()
+        obs = sim.observe(req.cameras)
+        render_s += time.perf_counter() - r0
+    return StepReply(state, steps, success, done, obs, sim_s, render_s)
+
+
+class InProcessPool:
+    """One simulator in this process (``--workers 1``): requests are served synchronously at submit."""
+
+    def __init__(self, sim) -> None:
+        self.sim = sim
+        self.size = 1
+        self.restarts = 0
+        self._ready: deque[tuple[int, StepReply | Exception]] = deque()
+
+    def submit(self, slot: int, req: StepRequest) -> None:
+        self._ready.append((slot, serve(self.sim, req)))
+
+    def poll(self, timeout: float = 0.0) -> list[tuple[int, StepReply | Exception]]:
+        out = list(self._ready)
+        self._ready.clear()
+        return out
+
+    def restart(self, slot: int) -> None:  # pragma: no cover - an in-process simulator cannot die alone
+        raise RuntimeError("the in-process simulator cannot be restarted")
+
+    def close(self) -> None:
+        pass
+
+
+def _worker_main(conn: Connection, task, render: str) -> None:
+    from vvlaps.sim.libero import LiberoSimulator
+
+    sim = None
+    try:
+        while True:
+            req = conn.recv()
+            if req is None:
+                break
+            if sim is None:  # built lazily: a replacement worker costs nothing until it is used
+                sim = LiberoSimulator(task, render=render)  # the same task, protocol included
+            conn.send(serve(sim, req))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        if sim is not None:
+            sim.close()
+
+
+class ProcessPool:
+    """``n`` spawned worker processes (spawn: GL contexts and robosuite globals do not survive a fork)."""
+
+    def __init__(self, task, n: int, render: str = "exact") -> None:
+        self.task, self.render, self.size = task, render, n
+        self._ctx = mp.get_context("spawn")
+        self._procs: list = [None] * n
+        self._conns: list[Connection | None] = [None] * n
+        self.restarts = 0
+        self._dead: set[int] = set()
+        for i in range(n):
+            self._start(i)
+
+    def _start(self, slot: int) -> None:
+        parent, child = self._ctx.Pipe()
+        p = self._ctx.Process(target=_worker_main, args=(child, self.task, self.render), daemon=True)
+        p.start()
+        child.close()
+        self._procs[slot], self._conns[slot] = p, parent
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in self._procs]
+
+    def submit(self, slot: int, req: StepRequest) -> None:
+        try:
+            self._conns[slot].send(req)
+        except (BrokenPipeError, OSError):
+            self._dead.add(slot)
+
+    def poll(self, timeout: float = 0.0) -> list[tuple[int, StepReply | Exception]]:
+        out: list[tuple[int, StepReply | Exception]] = [(s, WorkerDied(f"worker {s} died")) for s in self._dead]
+        self._dead.clear()
+        conns = {c: i for i, c in enumerate(self._conns) if c is not None}
+        for c in wait(list(conns), timeout=timeout):
+            slot = conns[c]
+            try:
+                out.append((slot, c.recv()))
+            except (EOFError, OSError):
+                out.append((slot, WorkerDied(f"worker {slot} (pid {self._procs[slot].pid}) died")))
+        return out
+
+    def restart(self, slot: int) -> None:
+        old = self._procs[slot]
+        if old.is_alive():
+            old.kill()
+        old.join(timeout=5)
+        self._conns[slot].close()
+        self._start(slot)
+        self.restarts += 1
+
+    def close(self) -> None:
+        for c in self._conns:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                c.send(None)
+        for p in self._procs:
+            p.join(timeout=10)
+            if p.is_alive():
+                p.kill()

@@ -1,0 +1,87 @@
+"""The value head V_θ: readout (d) -> 3072 (ReLU) -> 1, as in the paper (~2.4M parameters for d = 768).
+
+Saved as ``value_head.safetensors`` + ``value_head.json`` (readout dim, policy id, suite, training config,
+dataset hash). `ValueHead.__call__` is the `ValueFn` the search uses: numpy readouts in, numpy values out.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from vvlaps.errors import ConfigError
+from vvlaps.io import atomic_path, write_json
+
+FORMAT = "vvlaps-value-head/1"
+
+
+class ValueHead(nn.Module):
+    def __init__(self, readout_dim: int, hidden: int = 3072, meta: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        self.readout_dim, self.hidden = readout_dim, hidden
+        self.net = nn.Sequential(nn.Linear(readout_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.meta: dict[str, Any] = dict(meta or {})
+
+    def forward(self, readouts: torch.Tensor) -> torch.Tensor:
+        return self.net(readouts).squeeze(-1)
+
+    @torch.no_grad()
+    def __call__(self, readouts):  # type: ignore[override]
+        if isinstance(readouts, torch.Tensor):
+            return super().__call__(readouts)
+        x = torch.as_tensor(np.asarray(readouts, dtype=np.float32))
+        if x.ndim != 2 or x.shape[1] != self.readout_dim:
+            raise ConfigError(f"the value head reads [B, {self.readout_dim}] readouts, got {list(x.shape)}")
+        was = self.training
+        self.eval()
+        out = super().__call__(x).numpy().astype(np.float64)
+        self.train(was)
+        return out
+
+
+def save_value_head(path: str | Path, head: ValueHead) -> Path:
+    """Write ``<path>/value_head.safetensors`` and ``value_head.json`` (each atomically)."""
+    root = Path(path)
+    root.mkdir(parents=True, exist_ok=True)
+    with atomic_path(root / "value_head.safetensors") as tmp:
+        save_file({k: v.contiguous() for k, v in head.state_dict().items()}, str(tmp), metadata={"format": FORMAT})
+    write_json(
+        root / "value_head.json",
+        {"format": FORMAT, "readout_dim": head.readout_dim, "hidden": head.hidden, **head.meta},
+    )
+    return root
+
+
+def load_value_head(path: str | Path) -> ValueHead:
+    root = Path(path)
+    if root.is_file():
+        root = root.parent
+    meta_p, w_p = root / "value_head.json", root / "value_head.safetensors"
+    if not meta_p.is_file() or not w_p.is_file():
+        raise ConfigError(
+            f"no value head at {root} (needs value_head.json and value_head.safetensors)",
+            "train one with `vvlaps train-value`",
+        )
+    meta = json.loads(meta_p.read_text())
+    if meta.get("format") != FORMAT:
+        raise ConfigError(f"{meta_p} is not a vvlaps value head (format {meta.get('format')!r})")
+    head = ValueHead(
+        int(meta["readout_dim"]),
+        int(meta.get("hidden", 3072)),
+        {k: v for k, v in meta.items() if k not in ("format", "readout_dim", "hidden")},
+    )
+    try:
+        tensors = load_file(str(w_p))
+        head.load_state_dict(tensors)
+    except (SafetensorError, RuntimeError, OSError) as exc:
+        raise ConfigError(
+            f"{w_p} does not hold this value head's weights ({str(exc)[:100]})", "retrain or re-download the head"
+        ) from None
+    return head.eval()

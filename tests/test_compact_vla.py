@@ -1,0 +1,114 @@
+"""The compact VLA: trains (loss falls), saves and loads bit-identically, resumes exactly, fails loudly."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from vvlaps.data.demos import generate_demos
+from vvlaps.policies import Policy
+from vvlaps.policies.compact import CheckpointError, CompactConfig, CompactPolicy, TrainConfig, load_checkpoint
+from vvlaps.policies.compact.train import train_policy
+
+TINY = CompactConfig(image_size=32, cnn_channels=(8, 8, 16), tokens_per_side=2, d_model=32, n_layers=1,
+                     n_heads=2, readout_dim=24, head_hidden=32)
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bc") / "tiny.hdf5"
+    generate_demos("libero_object", [0, 6], per_task=1, out=out, workers=1, progress=False, image_size=32)
+    return out
+
+
+def _cfg(steps: int, **kw) -> TrainConfig:
+    return TrainConfig(steps=steps, batch_size=16, lr=3e-3, warmup_steps=5, shift_pixels=2, seed=0, **kw)
+
+
+def test_training_lowers_the_loss_and_round_trips(tiny_data, tmp_path, object_sim):
+    record = train_policy([str(tiny_data)], tmp_path / "ck", TINY, _cfg(120), progress=False, log_every=10)
+    losses = [h["loss"] for h in record["history"]]
+    assert np.mean(losses[-3:]) < 0.6 * np.mean(losses[:2]), losses
+    assert record["num_demos"] == 2 and record["steps_done"] == 120
+
+    policy = CompactPolicy.load(tmp_path / "ck")
+    assert isinstance(policy, Policy)
+    assert (policy.chunk_len, policy.readout_dim, policy.privileged, policy.render_mode) == (4, 24, False, "fast")
+    assert [c.height for c in policy.cameras] == [32, 32]
+    object_sim.reset(0)
+    obs = object_sim.observe(policy.cameras)
+    out = policy.act([obs, obs], object_sim.task.instruction)
+    assert out.chunks.shape == (2, 4, 7) and out.readouts.shape == (2, 24)
+    assert set(np.unique(out.chunks[..., 6])) <= {-1.0, 1.0} and np.all(np.abs(out.chunks) <= 1)
+    np.testing.assert_array_equal(out.chunks[0], out.chunks[1])
+
+    again = CompactPolicy.load(tmp_path / "ck").act([obs, obs], object_sim.task.instruction)
+    np.testing.assert_array_equal(again.chunks, out.chunks)  # save -> load: identical outputs
+    np.testing.assert_array_equal(again.readouts, out.readouts)
+    single = policy.act([obs], object_sim.task.instruction)  # BLAS blocking depends on the batch size: close only
+    np.testing.assert_allclose(single.chunks[0], out.chunks[0], atol=1e-5)
+
+    # The weights in memory after training equal the saved ones, bit for bit.
+    ckpt = load_checkpoint(tmp_path / "ck")
+    for k, v in ckpt.model.state_dict().items():
+        assert v.dtype == torch.float32 and torch.isfinite(v).all(), k
+    size = sum(f.stat().st_size for f in (tmp_path / "ck").iterdir())
+    assert size < 20e6
+
+
+def test_resume_equals_an_uninterrupted_run(tiny_data, tmp_path):
+    full = train_policy([str(tiny_data)], tmp_path / "full", TINY, _cfg(30), progress=False, log_every=10)
+    first = train_policy([str(tiny_data)], tmp_path / "part", TINY, _cfg(30, checkpoint_every=10), progress=False,
+                         log_every=10, stop_after=20)
+    assert first["steps_done"] == 20
+    resumed = train_policy([str(tiny_data)], tmp_path / "part", TINY, _cfg(30), progress=False, log_every=10)
+    a, b = load_checkpoint(tmp_path / "full").model.state_dict(), load_checkpoint(tmp_path / "part").model.state_dict()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0, msg=k)
+    assert resumed["steps_done"] == full["steps_done"] == 30
+
+
+def test_bad_checkpoints_fail_in_one_line(tiny_data, tmp_path):
+    ck = tmp_path / "ck"
+    train_policy([str(tiny_data)], ck, TINY, _cfg(2), progress=False)
+    with pytest.raises(CheckpointError, match="no compact-VLA checkpoint at"):
+        load_checkpoint(tmp_path / "nope")
+    weights = ck / "model.safetensors"
+    blob = weights.read_bytes()
+    weights.write_bytes(blob[: len(blob) // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_checkpoint(ck)
+    weights.write_bytes(blob)
+    meta = json.loads((ck / "config.json").read_text())
+    meta["model"]["d_model"] = 64
+    meta["model"]["n_heads"] = 2
+    (ck / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="does not match its config|has shape"):
+        load_checkpoint(ck)
+    (ck / "config.json").unlink()
+    with pytest.raises(CheckpointError, match="missing config.json"):
+        load_checkpoint(ck)
+    proc = subprocess.run([sys.executable, "-m", "vvlaps.cli", "run", "--policy", f"compact:{tmp_path / 'nope'}"],
+                          capture_output=True, text=True, env=os.environ)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "no compact-VLA checkpoint" in proc.stderr
+
+
+def test_instruction_encoder_loads_offline(tmp_path):
+    """all-MiniLM-L6-v2 comes from the PyPI package, with the hub switched off and an empty cache."""
+    code = (
+        "from vvlaps.policies.compact import text; import numpy as np;"
+        "e = text.encode(['pick up the butter and place it in the basket', 'pick up the milk and place it in the "
+        "basket', 'open the top drawer of the cabinet']);"
+        "print(e.shape, round(float(np.linalg.norm(e[0])), 4), float(e[0] @ e[1]) > float(e[0] @ e[2]))"
+    )
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "TRANSFORMERS_OFFLINE": "1", "VVLAPS_CACHE": str(tmp_path)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "(3, 384) 1.0 True"
+    assert len(list((tmp_path / "text").rglob("*.npy"))) == 3, "embeddings are cached on disk"

@@ -1,0 +1,166 @@
+"""MCTS on the real simulator: finds a success, never expands a terminal child, replays its plan exactly,
+is deterministic, respects its budget, caches exactly, survives a dead worker, and guards the value term."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+from conftest import make_tiny_policy
+
+from vvlaps.errors import ConfigError
+from vvlaps.policies.experts import ScriptedExpert
+from vvlaps.search.cache import SearchCaches
+from vvlaps.search.config import SearchConfig, get_preset
+from vvlaps.search.mcts import MCTS
+from vvlaps.search.pool import InProcessPool, ProcessPool
+from vvlaps.search.tree import UNEXPANDED
+from vvlaps.sim import Protocol
+from vvlaps.value import ValueHead
+
+CFG = SearchConfig(iterations=25, rollout_steps=24)
+
+
+@pytest.fixture(scope="module")
+def setup(object_sim):
+    """An easy start: the expert carries the soup over the basket; we stop it a few chunks before success."""
+    sim = object_sim
+    expert = ScriptedExpert(sim.task)
+    sim.reset(0)
+    states = []
+    while not sim.done:
+        states.append(sim.snapshot())
+        sim.step_chunk(expert.act([sim.observe(cameras=(), privileged=True)]).chunks[0])
+    assert sim.success
+    easy = states[-4]  # 3 expert chunks (12 steps) from success
+    policy = make_tiny_policy([sim.task.instruction])
+    return sim, policy, easy
+
+
+def _search(sim, policy, library, state, cfg=CFG, seed=0, value_fn=None, caches=None, pool=None, budget=120.0):
+    sim.restore(state)
+    obs = sim.observe(policy.cameras)
+    mcts = MCTS(policy, library, cfg, pool or InProcessPool(sim), value_fn=value_fn, seed=seed, caches=caches)
+    res = mcts.search(state, obs, sim.task.instruction, time.perf_counter() + budget)
+    sim.restore(state)
+    return res
+
+
+def test_finds_a_simulated_success_and_the_plan_replays(setup, public_library):
+    sim, policy, easy = setup
+    res = _search(sim, policy, public_library, easy)
+    assert res.solved and res.stats.solved and res.stats.solved_at_iteration >= 1
+    assert res.stats.iterations <= CFG.iterations
+    sim.restore(easy)
+    out = sim.step_chunk(res.actions)
+    assert out.success, "the simulator is an exact copy: the found plan succeeds when executed"
+    assert out.steps == len(res.actions)
+    first = _search(sim, policy, public_library, easy, cfg=CFG.replace(execute="first_chunk"))
+    np.testing.assert_array_equal(first.actions, res.actions[: len(first.actions)])
+    assert len(first.actions) <= 4
+
+
+def test_terminal_children_are_never_expanded(setup, public_library):
+    sim, policy, _ = setup
+    root = sim.reset(0)  # far from success: a child can only end by the step limit, 4 steps away
+    near_limit = dataclasses.replace(sim.task, protocol=Protocol(max_steps=root.timestep - 10 + 4))
+    saved, sim.task = sim.task, near_limit
+    try:
+        res = _search(sim, policy, public_library, root, cfg=CFG.replace(iterations=15))
+    finally:
+        sim.task = saved
+    tree = res.tree
+    assert tree.size == 11, "root + its 10 children: every child hits the step limit"
+    assert res.stats.iterations == 15
+    for v in range(1, tree.size):
+        assert tree.terminal[v]
+        assert tree.n_cand[v] == 0 and np.all(tree.children[v] == UNEXPANDED)
+    assert tree.visits[0] == 15 and tree.visits[1 : tree.size].sum() == 15
+
+
+def test_same_seed_same_search(setup, public_library):
+    sim, policy, easy = setup
+    root = sim.reset(2)
+    cfg = CFG.replace(iterations=12)
+    a = _search(sim, policy, public_library, root, cfg=cfg, seed=5)
+    b = _search(sim, policy, public_library, root, cfg=cfg, seed=5)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(a.tree.visits, b.tree.visits)
+    assert a.stats.sim_steps == b.stats.sim_steps and not a.solved
+
+
+def test_caches_are_exact(setup, public_library):
+    sim, policy, _ = setup
+    root = sim.reset(3)
+    cfg = CFG.replace(iterations=12)
+    caches = SearchCaches()
+    cold = _search(sim, policy, public_library, root, cfg=cfg, caches=caches)
+    warm = _search(sim, policy, public_library, root, cfg=cfg, caches=caches)
+    off = _search(sim, policy, public_library, root, cfg=cfg.replace(use_caches=False))
+    assert warm.stats.sim_steps == 0 and warm.stats.policy_evals == 0, "everything is answered from the caches"
+    for other in (warm, off):
+        np.testing.assert_array_equal(cold.tree.visits, other.tree.visits)
+        np.testing.assert_allclose(cold.tree.value_sum, other.tree.value_sum, rtol=0, atol=0)
+    assert cold.stats.cached_transitions > 0, "the VLA chunk's child is the rollout's first step"
+    assert off.stats.sim_steps > cold.stats.sim_steps
+
+
+def test_budget_is_respected_inside_rollouts(setup, public_library):
+    sim, policy, _ = setup
+    root = sim.reset(1)
+    cfg = SearchConfig(iterations=300, rollout_steps=300)  # far more than the budget allows
+    t0 = time.perf_counter()
+    res = _search(sim, policy, public_library, root, cfg=cfg, budget=3.0)
+    wall = time.perf_counter() - t0
+    assert res.stats.timed_out and not res.solved
+    assert wall < 3.0 + 1.5, f"stopped {wall - 3:.2f} s late"
+    assert res.stats.abandoned >= 1, "the rollout in flight was cut"
+
+
+def test_value_term_and_nan_guard(setup, public_library):
+    sim, policy, easy = setup
+    head = ValueHead(readout_dim=policy.readout_dim, hidden=8)
+    res = _search(sim, policy, public_library, easy, value_fn=head, cfg=CFG.replace(iterations=12))
+    est = res.tree.value_est[1 : res.tree.size]
+    assert np.isfinite(est[~res.tree.terminal[1 : res.tree.size]]).all()
+
+    class NaNHead(ValueHead):
+        def __call__(self, readouts):
+            return np.full(len(readouts), np.nan)
+
+    bad = _search(sim, policy, public_library, easy, value_fn=NaNHead(policy.readout_dim, 8),
+                  cfg=CFG.replace(iterations=12))
+    assert bad.stats.value_nan > 0 and np.isnan(bad.tree.value_est[: bad.tree.size]).all()
+    assert np.isfinite(bad.tree.value_sum[: bad.tree.size]).all()
+    with pytest.raises(ConfigError, match="reads 16-d readouts but"):
+        MCTS(policy, public_library, CFG, InProcessPool(sim), value_fn=ValueHead(16, 8))
+    with pytest.raises(ConfigError, match="unknown search preset 'papr'; did you mean 'paper'"):
+        get_preset("papr")
+
+
+def test_two_workers_and_a_dead_worker(setup, public_library):
+    sim, policy, _ = setup
+    root = sim.reset(4)
+    pool = ProcessPool(sim.task, 2, render=sim.render_mode)
+    try:
+        killed = []
+
+        def kill_one() -> None:
+            time.sleep(20.0)  # workers build their envs first (~10 s)
+            os.kill(pool.pids[0], signal.SIGKILL)
+            killed.append(True)
+
+        threading.Thread(target=kill_one, daemon=True).start()
+        res = _search(sim, policy, public_library, root, cfg=CFG.replace(iterations=60, rollout_steps=40),
+                      pool=pool, budget=180.0)
+        assert killed, "the search outlived the kill"
+        assert res.stats.worker_restarts >= 1 and pool.restarts >= 1
+        assert res.stats.iterations + res.stats.abandoned >= 60 or res.solved
+        assert res.tree.size >= 20
+    finally:
+        pool.close()
