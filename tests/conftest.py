@@ -28,15 +28,24 @@ def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, 
     from vvlaps.policies.compact import Checkpoint, CompactConfig, CompactPolicy, CompactVLA
     from vvlaps.policies.compact.checkpoint import Normalizer
 
-    cfg = CompactConfig(image_size=image_size, cnn_channels=(8, 8, 16), tokens_per_side=2, d_model=32, n_layers=1,
-                        n_heads=2, readout_dim=readout_dim, head_hidden=32)
+    cfg = CompactConfig(
+        image_size=image_size,
+        cnn_channels=(8, 8, 16),
+        tokens_per_side=2,
+        d_model=32,
+        n_layers=1,
+        n_heads=2,
+        readout_dim=readout_dim,
+        head_hidden=32,
+    )
     torch.manual_seed(seed)
     model = CompactVLA(cfg).eval()
     rng = np.random.default_rng(seed)
     emb = rng.normal(size=(len(instructions), cfg.text_dim)).astype(np.float32)
     emb /= np.linalg.norm(emb, axis=1, keepdims=True)
-    norm = Normalizer(np.zeros(8, np.float32), np.ones(8, np.float32), np.zeros(6, np.float32),
-                      np.full(6, 0.5, np.float32))
+    norm = Normalizer(
+        np.zeros(8, np.float32), np.ones(8, np.float32), np.zeros(6, np.float32), np.full(6, 0.5, np.float32)
+    )
     return CompactPolicy(Checkpoint(cfg, norm, list(instructions), emb, model), name="compact:tiny-untrained")
 
 

@@ -16,8 +16,16 @@ from vvlaps.policies import Policy
 from vvlaps.policies.compact import CheckpointError, CompactConfig, CompactPolicy, TrainConfig, load_checkpoint
 from vvlaps.policies.compact.train import train_policy
 
-TINY = CompactConfig(image_size=32, cnn_channels=(8, 8, 16), tokens_per_side=2, d_model=32, n_layers=1,
-                     n_heads=2, readout_dim=24, head_hidden=32)
+TINY = CompactConfig(
+    image_size=32,
+    cnn_channels=(8, 8, 16),
+    tokens_per_side=2,
+    d_model=32,
+    n_layers=1,
+    n_heads=2,
+    readout_dim=24,
+    head_hidden=32,
+)
 
 
 @pytest.fixture(scope="module")
@@ -64,8 +72,15 @@ def test_training_lowers_the_loss_and_round_trips(tiny_data, tmp_path, object_si
 
 def test_resume_equals_an_uninterrupted_run(tiny_data, tmp_path):
     full = train_policy([str(tiny_data)], tmp_path / "full", TINY, _cfg(30), progress=False, log_every=10)
-    first = train_policy([str(tiny_data)], tmp_path / "part", TINY, _cfg(30, checkpoint_every=10), progress=False,
-                         log_every=10, stop_after=20)
+    first = train_policy(
+        [str(tiny_data)],
+        tmp_path / "part",
+        TINY,
+        _cfg(30, checkpoint_every=10),
+        progress=False,
+        log_every=10,
+        stop_after=20,
+    )
     assert first["steps_done"] == 20
     resumed = train_policy([str(tiny_data)], tmp_path / "part", TINY, _cfg(30), progress=False, log_every=10)
     a, b = load_checkpoint(tmp_path / "full").model.state_dict(), load_checkpoint(tmp_path / "part").model.state_dict()
@@ -89,13 +104,17 @@ def test_bad_checkpoints_fail_in_one_line(tiny_data, tmp_path):
     meta["model"]["d_model"] = 64
     meta["model"]["n_heads"] = 2
     (ck / "config.json").write_text(json.dumps(meta))
-    with pytest.raises(CheckpointError, match="does not match its config|has shape"):
+    with pytest.raises(CheckpointError, match=r"does not match its config|has shape"):
         load_checkpoint(ck)
     (ck / "config.json").unlink()
-    with pytest.raises(CheckpointError, match="missing config.json"):
+    with pytest.raises(CheckpointError, match=r"missing config\.json"):
         load_checkpoint(ck)
-    proc = subprocess.run([sys.executable, "-m", "vvlaps.cli", "run", "--policy", f"compact:{tmp_path / 'nope'}"],
-                          capture_output=True, text=True, env=os.environ)
+    proc = subprocess.run(
+        [sys.executable, "-m", "vvlaps.cli", "run", "--policy", f"compact:{tmp_path / 'nope'}"],
+        capture_output=True,
+        text=True,
+        env=os.environ,
+    )
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "no compact-VLA checkpoint" in proc.stderr
 
 

@@ -16,8 +16,9 @@ from vvlaps.errors import ConfigError
 @pytest.fixture(scope="module")
 def demo_file(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos") / "object.hdf5"
-    counts = generate_demos("libero_object", [0], per_task=2, out=out, render="fast", workers=1, progress=False,
-                            image_size=64)
+    counts = generate_demos(
+        "libero_object", [0], per_task=2, out=out, render="fast", workers=1, progress=False, image_size=64
+    )
     assert counts == {0: 2}
     return out
 
@@ -26,7 +27,8 @@ def test_generated_file_has_libero_layout(demo_file):
     with h5py.File(demo_file, "r") as f:
         data = f["data"]
         assert json.loads(data.attrs["problem_info"])["language_instruction"] == (
-            "pick up the alphabet soup and place it in the basket")
+            "pick up the alphabet soup and place it in the basket"
+        )
         assert json.loads(data.attrs["env_args"])["env_kwargs"]["camera_heights"] == 64
         assert data.attrs["macros_image_convention"] == "opengl" and data.attrs["num_demos"] == 2
         assert data.attrs["render_mode"] == "fast"
@@ -60,11 +62,24 @@ def test_reader_handles_an_official_single_task_file(tmp_path):
     """LIBERO's own files keep the instruction only in data.attrs['problem_info']."""
     rng = np.random.default_rng(0)
     t = 5
-    demo = Demo(suite="", task_id=-1, instruction="", seed=-1, actions=rng.uniform(-1, 1, (t, 7)),
-                obs={k: (rng.integers(0, 255, (t, 8, 8, 3), dtype=np.uint8) if k.endswith("rgb") else
-                         rng.normal(size=(t, {"ee_states": 6, "gripper_states": 2, "joint_states": 7}[k])))
-                     for k in OBS_KEYS},
-                states=rng.normal(size=(t, 9)), rewards=np.zeros(t), dones=np.zeros(t))
+    demo = Demo(
+        suite="",
+        task_id=-1,
+        instruction="",
+        seed=-1,
+        actions=rng.uniform(-1, 1, (t, 7)),
+        obs={
+            k: (
+                rng.integers(0, 255, (t, 8, 8, 3), dtype=np.uint8)
+                if k.endswith("rgb")
+                else rng.normal(size=(t, {"ee_states": 6, "gripper_states": 2, "joint_states": 7}[k]))
+            )
+            for k in OBS_KEYS
+        },
+        states=rng.normal(size=(t, 9)),
+        rewards=np.zeros(t),
+        dones=np.zeros(t),
+    )
     path = tmp_path / "KITCHEN_SCENE1_open_the_drawer_demo.hdf5"
     write_demos(path, [demo], {"problem_info": {"language_instruction": "open the drawer"}})
     with h5py.File(path, "a") as f:  # strip what only our writer adds

@@ -11,7 +11,6 @@ from vvlaps.search.library import ChunkLibrary, build_library, chunks_from_actio
 from vvlaps.search.sampler import beta_probabilities, chunk_distances, psi_prior, sample_candidates
 
 
-
 @pytest.fixture(scope="module")
 def library(public_library) -> ChunkLibrary:
     return public_library

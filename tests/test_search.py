@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 import pytest
-from conftest import make_tiny_policy
 
+from conftest import make_tiny_policy
 from vvlaps.errors import ConfigError
 from vvlaps.policies.experts import ScriptedExpert
 from vvlaps.search.cache import SearchCaches
@@ -84,7 +84,7 @@ def test_terminal_children_are_never_expanded(setup, public_library):
 
 
 def test_same_seed_same_search(setup, public_library):
-    sim, policy, easy = setup
+    sim, policy, _easy = setup
     root = sim.reset(2)
     cfg = CFG.replace(iterations=12)
     a = _search(sim, policy, public_library, root, cfg=cfg, seed=5)
@@ -133,8 +133,9 @@ def test_value_term_and_nan_guard(setup, public_library):
         def __call__(self, readouts):
             return np.full(len(readouts), np.nan)
 
-    bad = _search(sim, policy, public_library, easy, value_fn=NaNHead(policy.readout_dim, 8),
-                  cfg=CFG.replace(iterations=12))
+    bad = _search(
+        sim, policy, public_library, easy, value_fn=NaNHead(policy.readout_dim, 8), cfg=CFG.replace(iterations=12)
+    )
     assert bad.stats.value_nan > 0 and np.isnan(bad.tree.value_est[: bad.tree.size]).all()
     assert np.isfinite(bad.tree.value_sum[: bad.tree.size]).all()
     with pytest.raises(ConfigError, match="reads 16-d readouts but"):
@@ -156,8 +157,9 @@ def test_two_workers_and_a_dead_worker(setup, public_library):
             killed.append(True)
 
         threading.Thread(target=kill_one, daemon=True).start()
-        res = _search(sim, policy, public_library, root, cfg=CFG.replace(iterations=60, rollout_steps=40),
-                      pool=pool, budget=180.0)
+        res = _search(
+            sim, policy, public_library, root, cfg=CFG.replace(iterations=60, rollout_steps=40), pool=pool, budget=180.0
+        )
         assert killed, "the search outlived the kill"
         assert res.stats.worker_restarts >= 1 and pool.restarts >= 1
         assert res.stats.iterations + res.stats.abandoned >= 60 or res.solved

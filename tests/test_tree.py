@@ -41,7 +41,7 @@ def test_backup_matches_a_hand_computed_tree():
 
 
 def test_puct_scores_by_hand():
-    t, a, b, c = small_tree()
+    t, a, b, _c = small_tree()
     backup(t, [0, a], 0.5, 1.0)
     backup(t, [0, b], 0.2, 1.0)
     backup(t, [0, a], 0.3, 1.0)
@@ -52,18 +52,20 @@ def test_puct_scores_by_hand():
     exp_b = 0.2 + 1.0 * 0.3 * math.sqrt(n_root) / 2
     np.testing.assert_allclose(puct_scores(t, 0, kids, 1.0), [exp_a, exp_b])
     # the paper's printed form: ψ·√N(v,a)/(1+N(v,a))
-    np.testing.assert_allclose(puct_scores(t, 0, kids, 1.0, "child"),
-                               [0.4 + 0.7 * math.sqrt(2) / 3, 0.2 + 0.3 * math.sqrt(1) / 2])
+    np.testing.assert_allclose(
+        puct_scores(t, 0, kids, 1.0, "child"), [0.4 + 0.7 * math.sqrt(2) / 3, 0.2 + 0.3 * math.sqrt(1) / 2]
+    )
     # V-VLAPS: + λ_V·Q_θ(child); Q_θ(a) = 0.4, Q_θ(b) = 0.9
     np.testing.assert_allclose(puct_scores(t, 0, kids, 1.0, value_weight=1.0), [exp_a + 0.4, exp_b + 0.9])
-    np.testing.assert_allclose(puct_scores(t, 0, kids, 1.0, value_weight=2.0, rollout_q=False),
-                               [exp_a - 0.4 + 0.8, exp_b - 0.2 + 1.8])
+    np.testing.assert_allclose(
+        puct_scores(t, 0, kids, 1.0, value_weight=2.0, rollout_q=False), [exp_a - 0.4 + 0.8, exp_b - 0.2 + 1.8]
+    )
     t.value_est[b] = math.nan  # a NaN value never reaches the score
     assert np.all(np.isfinite(puct_scores(t, 0, kids, 1.0, value_weight=1.0)))
 
 
 def test_virtual_loss_is_undone_exactly():
-    t, a, b, c = small_tree()
+    t, a, _b, c = small_tree()
     backup(t, [0, a, c], 0.7, 0.9)
     before = (t.visits.copy(), t.value_sum.copy())
     add_virtual_loss(t, [0, a, c], 1.0)
@@ -74,7 +76,7 @@ def test_virtual_loss_is_undone_exactly():
 
 
 def test_tree_json_export():
-    t, a, b, c = small_tree()
+    t, a, _b, c = small_tree()
     backup(t, [0, a, c], 1.0, 0.9)
     j = t.to_json()
     assert [n["id"] for n in j["nodes"]] == [0, 1, 2, 3]
