@@ -20,6 +20,7 @@ from vvlaps.data.hdf5 import OBS_KEYS, Demo, write_demos
 from vvlaps.errors import ConfigError
 from vvlaps.eval.parallel import run_parallel, worker_simulator
 from vvlaps.io import atomic_path
+from vvlaps.progress import JobProgress
 from vvlaps.sim.types import AGENTVIEW, WRIST, CameraSpec
 
 SEEDS_PER_TASK = 100_000  # seed of attempt k on task t: base * 10^7 + t * 10^5 + k
@@ -132,8 +133,6 @@ def generate_demos(
     keep_parts: bool = False,
 ) -> dict[int, int]:
     """Record ``per_task`` successful demos per task into ``out``; returns successes per task."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from vvlaps.policies.experts import ScriptedExpert
     from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task
@@ -146,17 +145,9 @@ def generate_demos(
     parts = out.with_name(out.name + ".parts")
     parts.mkdir(parents=True, exist_ok=True)
     max_attempts = max_attempts_factor * per_task
-    with Progress(
-        TextColumn("[bold]demos"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[info]}"),
-        TimeRemainingColumn(),
-        disable=not progress,
-    ) as bar:
-        done = _scan(parts)
-        have = {t: min(len(done.get(t, (set(), set()))[0]), per_task) for t in tasks}
-        bid = bar.add_task("demos", total=per_task * len(tasks), completed=sum(have.values()), info="")
+    done = _scan(parts)
+    have = {t: min(len(done.get(t, (set(), set()))[0]), per_task) for t in tasks}
+    with JobProgress("demos", per_task * len(tasks), completed=sum(have.values()), enabled=progress) as bar:
         while True:
             done = _scan(parts)
             jobs = []
@@ -177,8 +168,8 @@ def generate_demos(
             for job, ok in run_parallel(record_demo, jobs, workers):
                 if ok and have[job.task_id] < per_task:
                     have[job.task_id] += 1
-                    bar.update(bid, advance=1)
-                bar.update(bid, info=f"task {job.task_id} seed {job.seed}: {'ok' if ok else 'failed'}")
+                    bar.advance()
+                bar.note(f"task {job.task_id} seed {job.seed}: {'ok' if ok else 'failed'}")
     done = _scan(parts)
     chosen = {t: sorted(done.get(t, (set(), set()))[0])[:per_task] for t in tasks}
     demos = (load_shard(parts / f"{shard_name(t, s)}.npz") for t in tasks for s in chosen[t])  # streamed

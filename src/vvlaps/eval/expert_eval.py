@@ -45,21 +45,13 @@ def run_expert_job(job: ExpertJob) -> ExpertOutcome:
 
 def evaluate_expert(jobs: list[ExpertJob], workers: int, progress: bool = True):
     """Run the jobs; returns ``[(job, outcome), ...]`` in job order."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from vvlaps.progress import JobProgress
 
     results = {}
-    with Progress(
-        TextColumn("[bold]expert episodes"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]}"),
-        TimeRemainingColumn(),
-        disable=not progress,
-    ) as bar:
-        tid = bar.add_task("episodes", total=len(jobs), rate="")
+    with JobProgress("episodes", len(jobs), enabled=progress) as bar:
         ok = 0
         for job, out in run_parallel(run_expert_job, jobs, workers):
             results[job] = out
             ok += out.success
-            bar.update(tid, advance=1, rate=f"{ok}/{len(results)} ok")
+            bar.advance(info=f"{ok}/{len(results)} ok")
     return [(j, results[j]) for j in jobs]

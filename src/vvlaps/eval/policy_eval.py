@@ -42,21 +42,13 @@ def run_policy_job(job: PolicyJob):
 
 
 def evaluate_policy(jobs: list[PolicyJob], workers: int, progress: bool = True):
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from vvlaps.progress import JobProgress
 
     results = {}
-    with Progress(
-        TextColumn("[bold]episodes"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]}"),
-        TimeRemainingColumn(),
-        disable=not progress,
-    ) as bar:
-        tid = bar.add_task("episodes", total=len(jobs), rate="")
+    with JobProgress("episodes", len(jobs), enabled=progress) as bar:
         ok = 0
         for job, res in run_parallel(run_policy_job, jobs, workers):
             results[job] = res
             ok += res.success
-            bar.update(tid, advance=1, rate=f"{ok}/{len(results)} ok")
+            bar.advance(info=f"{ok}/{len(results)} ok")
     return [(j, results[j]) for j in jobs]

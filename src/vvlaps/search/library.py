@@ -115,13 +115,33 @@ def chunks_from_actions(actions: np.ndarray, chunk_len: int) -> np.ndarray:
     return actions[: n * chunk_len].reshape(n, chunk_len, actions.shape[-1])
 
 
+def _is_rollout_file(path: Path) -> bool:
+    import h5py
+
+    from vvlaps.data.rollouts import FORMAT
+
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("format") == FORMAT
+    except OSError:
+        return False
+
+
 def load_rollout_chunks(paths: Sequence[str | Path], chunk_len: int) -> tuple[np.ndarray, dict[str, Any]]:
     """Chunks of the successful episodes in ``paths``: LIBERO-layout hdf5 demos or `vvlaps run --out` JSON."""
     from vvlaps.data.hdf5 import DemoFile
 
     out, episodes = [], 0
     for p in map(Path, paths):
-        if p.suffix in (".hdf5", ".h5"):
+        if p.suffix in (".hdf5", ".h5") and _is_rollout_file(p):  # `vvlaps collect` output
+            import h5py
+
+            with h5py.File(p, "r") as f:
+                for ep in f["episodes"].values():
+                    if bool(ep.attrs["success"]):
+                        out.append(chunks_from_actions(ep["actions"][()], chunk_len))
+                        episodes += 1
+        elif p.suffix in (".hdf5", ".h5"):
             with DemoFile(p) as f:
                 for ref in f.refs():
                     g = f.demo_group(ref.key)

@@ -35,6 +35,9 @@ class SearchStats:
     solved_at_iteration: int = -1
     time: dict[str, float] = field(default_factory=_times)
     root_children: list[dict[str, Any]] = field(default_factory=list)
+    # Spread (max - min) of Q_θ among the children of a node: at the root, and averaged over deeper nodes with
+    # at least two valued children (the paper found -0.01 ... 0.02 at the root: weak separation).
+    value_spread: dict[str, float | int | None] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -74,6 +77,7 @@ class SearchResult:
             }
             for c in kids
         ]
+        stats.value_spread = value_spread(tree)
         if solution is not None:
             stats.solved = True
             acts = np.concatenate(solution) if cfg.execute == "plan" else solution[0]
@@ -86,3 +90,13 @@ class SearchResult:
         else:
             child = int(rng.choice(kids, p=visits / visits.sum()))
         return cls(tree.cand[0, tree.edge[child]][: tree.steps[child]].copy(), False, child, stats, tree)
+
+
+def value_spread(tree: Tree) -> dict[str, float | int | None]:
+    def spread(v: int) -> float | None:
+        vals = tree.value_est[tree.expanded_children(v)]
+        vals = vals[np.isfinite(vals)]
+        return float(vals.max() - vals.min()) if len(vals) >= 2 else None
+
+    deeper = [x for x in (spread(v) for v in range(1, tree.size)) if x is not None]
+    return {"root": spread(0), "deeper_mean": float(np.mean(deeper)) if deeper else None, "deeper_nodes": len(deeper)}

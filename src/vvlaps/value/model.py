@@ -32,8 +32,8 @@ class ValueHead(nn.Module):
     def forward(self, readouts: torch.Tensor) -> torch.Tensor:
         return self.net(readouts).squeeze(-1)
 
-    @torch.no_grad()
     def __call__(self, readouts):  # type: ignore[override]
+        """Tensors in: the differentiable forward. NumPy in (the search's ValueFn): values out, no grad."""
         if isinstance(readouts, torch.Tensor):
             return super().__call__(readouts)
         x = torch.as_tensor(np.asarray(readouts, dtype=np.float32))
@@ -41,7 +41,8 @@ class ValueHead(nn.Module):
             raise ConfigError(f"the value head reads [B, {self.readout_dim}] readouts, got {list(x.shape)}")
         was = self.training
         self.eval()
-        out = super().__call__(x).numpy().astype(np.float64)
+        with torch.no_grad():
+            out = super().__call__(x).numpy().astype(np.float64)
         self.train(was)
         return out
 

@@ -54,32 +54,45 @@ def _resize(frames: np.ndarray, size: int) -> np.ndarray:
 def load_bc_data(
     paths: Sequence[str | Path], image_size: int, chunk_len: int, max_demos_per_task: int | None = None
 ) -> BCData:
-    """Read every demo of every file (official LIBERO files too); at most ``max_demos_per_task`` per instruction."""
-    imgs, prop, acts, tidx, cidx, cmask = [], [], [], [], [], []
-    instructions: list[str] = []
+    """Read every demo of every file (official LIBERO files too); at most ``max_demos_per_task`` per instruction.
+
+    Frames go straight into one preallocated uint8 tensor: the images are most of the memory (~100 KB a frame
+    at 128²), so no intermediate copy of the whole set is ever made.
+    """
     per_text: dict[str, int] = {}
-    offset, n_demos = 0, 0
-    fp = hashlib.blake2b(digest_size=8)
+    chosen = []  # (path, ref) of every demo used, in order
     for path in paths:
         with DemoFile(path) as f:
             for ref in f.refs():
+                if ref.length == 0:
+                    continue
                 if max_demos_per_task is not None and per_text.get(ref.instruction, 0) >= max_demos_per_task:
                     continue
                 per_text[ref.instruction] = per_text.get(ref.instruction, 0) + 1
+                chosen.append((path, ref))
+    if not chosen:
+        raise ConfigError(f"no demonstrations found in {', '.join(map(str, paths))}", "check the --data files")
+    total = sum(ref.length for _, ref in chosen)
+    images = torch.empty((total, len(IMAGE_KEYS), 3, image_size, image_size), dtype=torch.uint8)
+    prop, acts, tidx, cidx, cmask = [], [], [], [], []
+    instructions: list[str] = []
+    offset = 0
+    fp = hashlib.blake2b(digest_size=8)
+    for path in dict.fromkeys(p for p, _ in chosen):
+        with DemoFile(path) as f:
+            for _, ref in (c for c in chosen if c[0] == path):
                 g = f.demo_group(ref.key)
                 obs = g["obs"]
                 missing = [k for k in (*IMAGE_KEYS, "ee_states", "gripper_states") if k not in obs]
                 if missing:
                     raise ConfigError(f"{path}:{ref.key} lacks obs/{missing[0]}", "a LIBERO-layout file has it")
-                views = [policy_view(_resize(obs[k][()], image_size)) for k in IMAGE_KEYS]
-                frames = np.stack(views, axis=1).transpose(0, 1, 4, 2, 3)  # [T, 2, 3, S, S]
+                t = ref.length
+                for c, key in enumerate(IMAGE_KEYS):
+                    view = policy_view(_resize(obs[key][()], image_size))  # [T, S, S, 3]
+                    images[offset : offset + t, c] = torch.from_numpy(view).permute(0, 3, 1, 2)
                 a = g["actions"][()].astype(np.float32)
-                t = len(a)
-                if t == 0:
-                    continue
                 if ref.instruction not in instructions:
                     instructions.append(ref.instruction)
-                imgs.append(torch.from_numpy(np.ascontiguousarray(frames)))
                 prop.append(np.concatenate([obs["ee_states"][()], obs["gripper_states"][()]], 1).astype(np.float32))
                 acts.append(a)
                 tidx.append(np.full(t, instructions.index(ref.instruction)))
@@ -88,30 +101,33 @@ def load_bc_data(
                 cmask.append(k < t)
                 fp.update(a.tobytes())
                 offset += t
-                n_demos += 1
-    if not acts:
-        raise ConfigError(f"no demonstrations found in {', '.join(map(str, paths))}", "check the --data files")
     return BCData(
-        images=torch.cat(imgs),
+        images=images,
         proprio=np.concatenate(prop),
         actions=np.concatenate(acts),
         text_index=np.concatenate(tidx),
         chunk_index=np.concatenate(cidx),
         chunk_mask=np.concatenate(cmask),
         instructions=instructions,
-        num_demos=n_demos,
+        num_demos=len(chosen),
         fingerprint=fp.hexdigest(),
     )
 
 
 def random_shift(images: torch.Tensor, pad: int, gen: torch.Generator) -> torch.Tensor:
-    """DrQ-style augmentation: replicate-pad by ``pad`` and crop back at a random offset, per image."""
+    """DrQ-style augmentation: shift each image by up to ``pad`` pixels, replicating its edges.
+
+    The same as replicate-padding by ``pad`` and cropping back at a random offset, done as two gathers with
+    clamped indices, on uint8 (a Python loop over the crops cost ~0.2 s a training step on CPU).
+    """
     if pad <= 0:
         return images
     b, c, ch, h, w = images.shape
-    flat = images.reshape(b * c, ch, h, w)
-    padded = torch.nn.functional.pad(flat, (pad, pad, pad, pad), mode="replicate")
-    ox = torch.randint(0, 2 * pad + 1, (b * c,), generator=gen)
-    oy = torch.randint(0, 2 * pad + 1, (b * c,), generator=gen)
-    out = torch.stack([padded[i, :, oy[i] : oy[i] + h, ox[i] : ox[i] + w] for i in range(b * c)])
-    return out.reshape(b, c, ch, h, w)
+    n = b * c
+    flat = images.reshape(n, ch, h, w)
+    dy = torch.randint(0, 2 * pad + 1, (n,), generator=gen) - pad
+    dx = torch.randint(0, 2 * pad + 1, (n,), generator=gen) - pad
+    ys = (torch.arange(h)[None] + dy[:, None]).clamp_(0, h - 1)
+    xs = (torch.arange(w)[None] + dx[:, None]).clamp_(0, w - 1)
+    rows = torch.gather(flat, 2, ys[:, None, :, None].expand(n, ch, h, w))
+    return torch.gather(rows, 3, xs[:, None, None, :].expand(n, ch, h, w)).reshape(b, c, ch, h, w)

@@ -11,7 +11,11 @@ from vvlaps.policies.compact.config import CompactConfig
 
 
 class FiLMBlock(nn.Module):
-    """conv → GroupNorm → FiLM(instruction) → GELU: the instruction decides which object the features track."""
+    """conv → GroupNorm → FiLM(instruction) → ReLU: the instruction decides which object the features track.
+
+    ReLU rather than GELU in the CNN: on CPU, GELU's backward pass over the 32² feature maps cost ~12% of a
+    training step.
+    """
 
     def __init__(self, c_in: int, c_out: int, stride: int, text_dim: int) -> None:
         super().__init__()
@@ -24,7 +28,7 @@ class FiLMBlock(nn.Module):
     def forward(self, x: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
         gamma, beta = self.film(text).chunk(2, dim=-1)
         h = self.norm(self.conv(x))
-        return nn.functional.gelu(h * (1 + gamma[..., None, None]) + beta[..., None, None])
+        return nn.functional.relu(h * (1 + gamma[..., None, None]) + beta[..., None, None])
 
 
 class CameraEncoder(nn.Module):
@@ -42,7 +46,7 @@ class CameraEncoder(nn.Module):
         nn.init.normal_(self.pos, std=0.02)
 
     def forward(self, img: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        x = nn.functional.gelu(self.stem_norm(self.stem(img / 127.5 - 1.0)))
+        x = nn.functional.relu(self.stem_norm(self.stem(img.mul(1.0 / 127.5).sub_(1.0))))
         for block in self.blocks:
             x = block(x, text)
         x = self.pool(x).flatten(2).transpose(1, 2)  # [B, T, C]

@@ -22,6 +22,7 @@ from vvlaps.policies.compact.checkpoint import Checkpoint, load_checkpoint, read
 from vvlaps.policies.compact.config import CompactConfig, TrainConfig
 from vvlaps.policies.compact.dataset import BCData, load_bc_data, random_shift
 from vvlaps.policies.compact.model import CompactVLA
+from vvlaps.progress import JobProgress
 
 STATE_FILE, OPTIM_FILE = "train_state.json", "optimizer.safetensors"
 
@@ -60,9 +61,10 @@ def batch_loss(
     cfg: TrainConfig,
     gen: torch.Generator | None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    images = data.images[torch.from_numpy(idx)].float()
+    images = data.images[torch.from_numpy(idx)]
     if gen is not None:
         images = random_shift(images, cfg.shift_pixels, gen)
+    images = images.float()
     proprio = torch.from_numpy((data.proprio[idx] - norm.proprio_mean) / norm.proprio_std)
     text = texts[torch.from_numpy(data.text_index[idx])]
     target = torch.from_numpy(data.actions[data.chunk_index[idx]])  # [B, H, 7]
@@ -91,8 +93,6 @@ def train_policy(
     ``stop_after`` ends this invocation after that many steps (with a checkpoint), e.g. to fit a time slot;
     running again continues exactly where it stopped.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from vvlaps.provenance import provenance
 
     out = Path(out)
@@ -147,15 +147,7 @@ def train_policy(
         }
         save_checkpoint(out, ckpt, extra_files={OPTIM_FILE: _optim_tensors(opt), STATE_FILE: st})
 
-    with Progress(
-        TextColumn("[bold]train-policy"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[info]}"),
-        TimeRemainingColumn(),
-        disable=not progress,
-    ) as bar:
-        tid = bar.add_task("steps", total=cfg.steps, completed=start, info="")
+    with JobProgress("train-policy", cfg.steps, completed=start, enabled=progress) as bar:
         running: dict[str, float] = {}
         count = 0
         end = cfg.steps if stop_after is None else min(cfg.steps, start + stop_after)
@@ -177,8 +169,8 @@ def train_policy(
                 row = {"step": step + 1, "lr": lr_at(step, cfg), **{k: v / count for k, v in running.items()}}
                 history.append(row)
                 running, count = {}, 0
-                bar.update(tid, info=f"loss {row['loss']:.4f} arm {row['arm_l1']:.4f} grip {row['grip_bce']:.4f}")
-            bar.update(tid, advance=1)
+                bar.note(f"loss {row['loss']:.4f} arm {row['arm_l1']:.4f} grip {row['grip_bce']:.4f}")
+            bar.advance()
             if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < end:
                 save(step + 1)
     save(end)

@@ -1,12 +1,10 @@
-"""The `vvlaps` command. Thin: it parses arguments, then calls the layers."""
+"""`vvlaps tasks`, `run` (VLA / VLAPS / V-VLAPS), `experts eval`, `eval-policy`."""
 
 from __future__ import annotations
 
 import argparse
-import sys
-from collections.abc import Sequence
 
-from vvlaps.errors import VvlapsError
+from vvlaps.cli.common import policy_spec
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -194,104 +192,6 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_demos_generate(args: argparse.Namespace) -> int:
-    from vvlaps.data.demos import generate_demos
-    from vvlaps.eval.parallel import parse_ids
-    from vvlaps.sim.suites import num_tasks
-
-    n = num_tasks(args.suite)
-    tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))
-    counts = generate_demos(
-        args.suite,
-        tasks,
-        args.per_task,
-        args.out,
-        render=args.render,
-        seed=args.seed,
-        workers=args.workers,
-        image_size=args.image_size,
-        noise=args.noise,
-        keep_parts=args.keep_parts,
-    )
-    short = {t: c for t, c in counts.items() if c < args.per_task}
-    print(
-        f"wrote {sum(counts.values())} demos of {len(tasks)} tasks to {args.out}"
-        + (f"; tasks with fewer successes than asked: {short}" if short else "")
-    )
-    return 0
-
-
-def _cmd_demos_info(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    from vvlaps.data.hdf5 import DemoFile
-
-    with DemoFile(args.file) as f:
-        refs = f.refs()
-        attrs = f.attrs
-    by_task: dict[tuple[str, int, str], list[int]] = {}
-    for r in refs:
-        by_task.setdefault((r.suite, r.task_id, r.instruction), []).append(r.length)
-    table = Table(
-        title=f"{args.file}: {len(refs)} demos, {sum(r.length for r in refs)} frames"
-        f" (render {attrs.get('render_mode', 'unknown')})"
-    )
-    for col in ("suite", "task", "instruction", "demos", "min len", "mean len", "max len"):
-        table.add_column(col, justify="left" if col in ("suite", "instruction") else "right")
-    for (suite, task, instr), lens in sorted(by_task.items()):
-        table.add_row(
-            suite or "-",
-            str(task) if task >= 0 else "-",
-            instr,
-            str(len(lens)),
-            str(min(lens)),
-            f"{sum(lens) / len(lens):.0f}",
-            str(max(lens)),
-        )
-    Console().print(table)
-    return 0
-
-
-def _cmd_train_policy(args: argparse.Namespace) -> int:
-    from vvlaps.data.hdf5 import DemoFile
-    from vvlaps.policies.compact import CompactConfig, TrainConfig
-    from vvlaps.policies.compact.train import train_policy
-
-    modes = set()
-    for path in args.data:
-        with DemoFile(path) as f:
-            modes.add(str(f.attrs.get("render_mode", "exact")))  # official LIBERO files: LIBERO's own look
-    if len(modes) > 1:
-        from vvlaps.errors import ConfigError
-
-        raise ConfigError(f"the --data files mix render modes {sorted(modes)}", "train on one render mode")
-    model_cfg = CompactConfig(
-        image_size=args.image_size,
-        render_mode=modes.pop(),
-        readout_dim=args.readout_dim,
-        d_model=args.d_model,
-        n_layers=args.layers,
-    )
-    cfg = TrainConfig(
-        steps=args.steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        max_demos_per_task=args.max_demos_per_task,
-        checkpoint_every=args.checkpoint_every,
-        warmup_steps=min(500, max(1, args.steps // 10)),
-        threads=args.threads,
-    )
-    record = train_policy(args.data, args.out, model_cfg, cfg)
-    last = record["history"][-1] if record["history"] else {}
-    print(
-        f"trained {record['steps_done']} steps on {record['num_demos']} demos ({record['num_frames']} frames) in "
-        f"{record['train_seconds']:.0f} s; final loss {last.get('loss', float('nan')):.4f}; checkpoint {args.out}"
-    )
-    return 0
-
-
 def _cmd_eval_policy(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
@@ -303,7 +203,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task, num_tasks
 
-    spec = args.policy if ":" in args.policy or args.policy in ("compact", "expert") else f"compact:{args.policy}"
+    spec = policy_spec(args.policy)
     tasks = (
         parse_ids(args.tasks, num_tasks(args.suite), "task id") if args.tasks else list(range(num_tasks(args.suite)))
     )
@@ -357,9 +257,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="vvlaps", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
+def register(sub: argparse._SubParsersAction) -> None:
 
     t = sub.add_parser("tasks", help="list suites, task ids and instructions")
     t.add_argument("--suite", help="only this suite")
@@ -410,44 +308,6 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", help="write the per-task results as JSON here")
     e.set_defaults(func=_cmd_experts_eval)
 
-    dm = sub.add_parser("demos", help="demonstration datasets").add_subparsers(dest="demos_command", required=True)
-    g = dm.add_parser("generate", help="scripted-expert demos from seeded random resets (LIBERO hdf5 layout)")
-    g.add_argument("--suite", default="libero_object")
-    g.add_argument("--tasks", help="task ids, e.g. 0-9 (default: all)")
-    g.add_argument("--per-task", type=int, default=50, help="successful demos per task")
-    g.add_argument(
-        "--render",
-        default="fast",
-        choices=["exact", "fast"],
-        help="render mode of the recorded images; train and run the policy in the same mode",
-    )
-    g.add_argument("--image-size", type=int, default=128)
-    g.add_argument("--noise", type=float, default=0.0, help="std of Gaussian noise on the expert's actions")
-    g.add_argument("--seed", type=int, default=0, help="base seed of the random resets")
-    g.add_argument("--workers", type=int, default=2)
-    g.add_argument("--keep-parts", action="store_true", help="keep the per-episode shards after merging")
-    g.add_argument("--out", required=True)
-    g.set_defaults(func=_cmd_demos_generate)
-    i = dm.add_parser("info", help="counts and lengths per task")
-    i.add_argument("file")
-    i.set_defaults(func=_cmd_demos_info)
-
-    tp = sub.add_parser("train-policy", help="behaviour-clone the compact VLA on LIBERO-layout demos (resumable)")
-    tp.add_argument("--data", nargs="+", required=True, help="hdf5 files (ours or the official LIBERO ones)")
-    tp.add_argument("--out", required=True, help="checkpoint directory; rerun the same command to resume")
-    tp.add_argument("--steps", type=int, default=20_000)
-    tp.add_argument("--batch-size", type=int, default=64)
-    tp.add_argument("--lr", type=float, default=3e-4)
-    tp.add_argument("--seed", type=int, default=0)
-    tp.add_argument("--max-demos-per-task", type=int, help="use at most this many demos per instruction")
-    tp.add_argument("--image-size", type=int, default=128)
-    tp.add_argument("--readout-dim", type=int, default=768)
-    tp.add_argument("--d-model", type=int, default=128)
-    tp.add_argument("--layers", type=int, default=2)
-    tp.add_argument("--checkpoint-every", type=int, default=1000)
-    tp.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
-    tp.set_defaults(func=_cmd_train_policy)
-
     ep = sub.add_parser("eval-policy", help="reactive success on the fixed init states, per task")
     ep.add_argument("--policy", required=True, help="a checkpoint directory or a policy spec (compact:DIR, expert)")
     ep.add_argument("--suite", default="libero_object")
@@ -458,17 +318,3 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--workers", type=int, default=2)
     ep.add_argument("--out", help="write per-task results as JSON here")
     ep.set_defaults(func=_cmd_eval_policy)
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except VvlapsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,31 @@
+"""The `vvlaps` command. Thin: it parses arguments, then calls the layers.
+
+Every sub-command lives in a module of this package with a ``register(sub)`` that adds its parser.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from vvlaps.errors import VvlapsError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from vvlaps.cli import data, episodes, train
+
+    p = argparse.ArgumentParser(prog="vvlaps", description="Test-time search over VLA policies in LIBERO.")
+    sub = p.add_subparsers(dest="command", required=True)
+    for module in (episodes, data, train):
+        module.register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except VvlapsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,5 @@
+import sys
+
+from vvlaps.cli import main
+
+sys.exit(main())

@@ -1,0 +1,200 @@
+"""`vvlaps demos`, `collect`, `value-data`, `build-library`: datasets and libraries."""
+
+from __future__ import annotations
+
+import argparse
+
+from vvlaps.cli.common import policy_spec
+
+
+def _cmd_demos_generate(args: argparse.Namespace) -> int:
+    from vvlaps.data.demos import generate_demos
+    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.sim.suites import num_tasks
+
+    n = num_tasks(args.suite)
+    tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))
+    counts = generate_demos(
+        args.suite,
+        tasks,
+        args.per_task,
+        args.out,
+        render=args.render,
+        seed=args.seed,
+        workers=args.workers,
+        image_size=args.image_size,
+        noise=args.noise,
+        keep_parts=args.keep_parts,
+    )
+    short = {t: c for t, c in counts.items() if c < args.per_task}
+    print(
+        f"wrote {sum(counts.values())} demos of {len(tasks)} tasks to {args.out}"
+        + (f"; tasks with fewer successes than asked: {short}" if short else "")
+    )
+    return 0
+
+
+def _cmd_demos_info(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from vvlaps.data.hdf5 import DemoFile
+
+    with DemoFile(args.file) as f:
+        refs = f.refs()
+        attrs = f.attrs
+    by_task: dict[tuple[str, int, str], list[int]] = {}
+    for r in refs:
+        by_task.setdefault((r.suite, r.task_id, r.instruction), []).append(r.length)
+    table = Table(
+        title=f"{args.file}: {len(refs)} demos, {sum(r.length for r in refs)} frames"
+        f" (render {attrs.get('render_mode', 'unknown')})"
+    )
+    for col in ("suite", "task", "instruction", "demos", "min len", "mean len", "max len"):
+        table.add_column(col, justify="left" if col in ("suite", "instruction") else "right")
+    for (suite, task, instr), lens in sorted(by_task.items()):
+        table.add_row(
+            suite or "-",
+            str(task) if task >= 0 else "-",
+            instr,
+            str(len(lens)),
+            str(min(lens)),
+            f"{sum(lens) / len(lens):.0f}",
+            str(max(lens)),
+        )
+    Console().print(table)
+    return 0
+
+
+def _cmd_collect(args: argparse.Namespace) -> int:
+    from vvlaps.data.rollouts import collect_rollouts
+    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.sim.suites import get_task, num_tasks
+
+    n = num_tasks(args.suite)
+    tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))
+    inits = parse_ids(args.init_states, get_task(args.suite, tasks[0]).num_init_states, "init-state id")
+    spec = policy_spec(args.policy)
+    summary = collect_rollouts(
+        args.suite,
+        spec,
+        tasks,
+        inits,
+        args.episodes_per_state,
+        args.out,
+        gamma=args.gamma,
+        noise=args.noise,
+        render=args.render,
+        workers=args.workers,
+    )
+    print(
+        f"collected {summary['episodes']} episodes ({summary['successes']} successes), {summary['rows']} "
+        f"decision rows, into {args.out}"
+    )
+    return 0
+
+
+def _cmd_value_data_info(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from vvlaps.value.dataset import load_value_data, prepare
+
+    prep = prepare(load_value_data(args.file))
+    row = prep.table()
+    attrs = prep.raw.attrs
+    t = Table(title=f"value dataset {args.file} ({attrs.get('suite')}, {attrs.get('policy')})")
+    for col in ("suite", "raw", "% zero", "balanced", "train", "val"):
+        t.add_column(col, justify="left" if col == "suite" else "right")
+    t.add_row(
+        str(attrs.get("suite")),
+        str(row["raw"]),
+        f"{row['pct_zero']:.1f}",
+        str(row["balanced"]),
+        str(row["train"]),
+        str(row["val"]),
+    )
+    Console().print(t)
+    eps = len(set(prep.raw.episode.tolist()))
+    ok = len(set(prep.raw.episode[prep.raw.success].tolist()))
+    print(f"{eps} episodes, {ok} successful; init states {sorted(set(prep.raw.init_state.tolist()))}")
+    return 0
+
+
+def _cmd_build_library(args: argparse.Namespace) -> int:
+    from vvlaps.search.library import build_library, load_rollout_chunks
+
+    chunks, meta = load_rollout_chunks(args.rollouts, args.chunk_len)
+    lib = build_library(chunks, k=args.k, max_points=args.max_points, seed=args.seed, meta=meta)
+    path = lib.save(args.out)
+    print(
+        f"library of {len(lib)} medoid chunks (from {len(chunks)} chunks of {meta['episodes']} successful "
+        f"episodes) written to {path} and {path.with_suffix('.json')}"
+    )
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    dm = sub.add_parser("demos", help="demonstration datasets").add_subparsers(dest="demos_command", required=True)
+    g = dm.add_parser("generate", help="scripted-expert demos from seeded random resets (LIBERO hdf5 layout)")
+    g.add_argument("--suite", default="libero_object")
+    g.add_argument("--tasks", help="task ids, e.g. 0-9 (default: all)")
+    g.add_argument("--per-task", type=int, default=50, help="successful demos per task")
+    g.add_argument(
+        "--render",
+        default="fast",
+        choices=["exact", "fast"],
+        help="render mode of the recorded images; train and run the policy in the same mode",
+    )
+    g.add_argument("--image-size", type=int, default=128)
+    g.add_argument("--noise", type=float, default=0.0, help="std of Gaussian noise on the expert's actions")
+    g.add_argument("--seed", type=int, default=0, help="base seed of the random resets")
+    g.add_argument("--workers", type=int, default=2)
+    g.add_argument("--keep-parts", action="store_true", help="keep the per-episode shards after merging")
+    g.add_argument("--out", required=True)
+    g.set_defaults(func=_cmd_demos_generate)
+    i = dm.add_parser("info", help="counts and lengths per task")
+    i.add_argument("file")
+    i.set_defaults(func=_cmd_demos_info)
+
+    co = sub.add_parser("collect", help="plain VLA rollouts with readouts and Monte Carlo targets (resumable)")
+    co.add_argument("--policy", default="compact", help="a VLA spec or checkpoint directory")
+    co.add_argument("--suite", default="libero_object")
+    co.add_argument("--tasks", help="task ids (default: all)")
+    co.add_argument("--init-states", default="0,3,6,9", help="the paper's value-data init states")
+    co.add_argument("--episodes-per-state", type=int, default=10)
+    co.add_argument("--gamma", type=float, default=0.99, help="discount per decision step of G_t")
+    co.add_argument(
+        "--noise",
+        type=float,
+        default=0.05,
+        help="std of the seeded noise on executed arm actions for episodes k >= 1 (k = 0 is noise-free)",
+    )
+    co.add_argument("--render", choices=["exact", "fast"], help="default: the policy's training render mode")
+    co.add_argument("--workers", type=int, default=2)
+    co.add_argument("--out", required=True)
+    co.set_defaults(func=_cmd_collect)
+
+    vd = sub.add_parser("value-data", help="value datasets").add_subparsers(dest="vd_command", required=True)
+    vi = vd.add_parser("info", help="the paper's dataset table: raw, % zero, balanced, train, val")
+    vi.add_argument("file")
+    vi.set_defaults(func=_cmd_value_data_info)
+
+    bl = sub.add_parser("build-library", help="k-medoids action-chunk library from successful rollouts")
+    bl.add_argument(
+        "--rollouts",
+        nargs="+",
+        required=True,
+        help="LIBERO-layout .hdf5 files (demos or collected rollouts) or `vvlaps run --out` .json files",
+    )
+    bl.add_argument("--k", type=int, default=2000, help="number of medoids (the paper: 2000)")
+    bl.add_argument("--chunk-len", type=int, default=4)
+    bl.add_argument(
+        "--max-points",
+        type=int,
+        default=10_000,
+        help="FasterPAM needs all pairwise distances: cluster at most this many chunks (seeded sample)",
+    )
+    bl.add_argument("--seed", type=int, default=0)
+    bl.add_argument("--out", required=True, help="output path (.npy; the .json metadata goes beside it)")
+    bl.set_defaults(func=_cmd_build_library)
