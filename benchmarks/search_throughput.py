@@ -41,7 +41,7 @@ def _policy(spec: str, task):
 
 def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, seconds: float, seed: int):
     from vvlaps.search.mcts import MCTS
-    from vvlaps.search.pool import InProcessPool, ProcessPool, StepRequest
+    from vvlaps.search.pool import InProcessPool, ProcessPool
     from vvlaps.sim.libero import LiberoSimulator
 
     sim = LiberoSimulator(task, render=render)
@@ -51,11 +51,7 @@ def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, s
         pool = InProcessPool(sim)
     else:
         pool = ProcessPool(task, workers, render)
-        for slot in range(workers):  # build the workers' envs and GL contexts outside the timed window
-            pool.submit(slot, StepRequest(root, library.chunks[0], policy.cameras))
-        got = 0
-        while got < workers:
-            got += len(pool.poll(timeout=1.0))
+        pool.warm_up(root, policy.cameras)  # build the workers' envs and GL contexts outside the timed window
     mcts = MCTS(policy, library, cfg, pool, seed=seed)
     t0 = time.perf_counter()
     res = mcts.search(root, obs, task.instruction, t0 + seconds)

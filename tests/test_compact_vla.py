@@ -131,3 +131,17 @@ def test_instruction_encoder_loads_offline(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == "(3, 384) 1.0 True"
     assert len(list((tmp_path / "text").rglob("*.npy"))) == 3, "embeddings are cached on disk"
+
+
+def test_random_shift_is_replicate_pad_and_crop():
+    from vvlaps.policies.compact.dataset import random_shift
+
+    x = torch.randint(0, 255, (3, 2, 3, 20, 20), dtype=torch.uint8)
+    shifted = random_shift(x, 4, torch.Generator().manual_seed(0))
+    g = torch.Generator().manual_seed(0)
+    dy = torch.randint(0, 9, (6,), generator=g)
+    dx = torch.randint(0, 9, (6,), generator=g)
+    padded = torch.nn.functional.pad(x.reshape(6, 3, 20, 20).float(), (4, 4, 4, 4), mode="replicate")
+    ref = torch.stack([padded[i, :, dy[i] : dy[i] + 20, dx[i] : dx[i] + 20] for i in range(6)]).reshape(x.shape)
+    assert torch.equal(shifted.float(), ref)
+    assert not torch.equal(shifted, x)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from vvlaps.eval.parallel import run_parallel, worker_simulator
+from vvlaps.eval.parallel import run_episodes, worker_simulator
 
 
 @dataclass(frozen=True)
@@ -44,14 +44,5 @@ def run_expert_job(job: ExpertJob) -> ExpertOutcome:
 
 
 def evaluate_expert(jobs: list[ExpertJob], workers: int, progress: bool = True):
-    """Run the jobs; returns ``[(job, outcome), ...]`` in job order."""
-    from vvlaps.progress import JobProgress
-
-    results = {}
-    with JobProgress("episodes", len(jobs), enabled=progress) as bar:
-        ok = 0
-        for job, out in run_parallel(run_expert_job, jobs, workers):
-            results[job] = out
-            ok += out.success
-            bar.advance(info=f"{ok}/{len(results)} ok")
-    return [(j, results[j]) for j in jobs]
+    """Run the jobs; returns ``[(job, result), ...]`` in job order."""
+    return run_episodes(run_expert_job, jobs, workers, progress)

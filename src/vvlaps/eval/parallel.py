@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Any, TypeVar
@@ -73,5 +72,15 @@ def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> I
                     pending[pool.submit(fn, nxt)] = nxt
 
 
-def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
+def run_episodes(fn: Callable[[J], R], jobs: list[J], workers: int, progress: bool = True) -> list[tuple[J, R]]:
+    """`run_parallel` over episode jobs whose results have a ``success``, with a progress line; in job order."""
+    from vvlaps.progress import JobProgress
+
+    results: dict[J, R] = {}
+    with JobProgress("episodes", len(jobs), enabled=progress) as bar:
+        ok = 0
+        for job, res in run_parallel(fn, jobs, workers):
+            results[job] = res
+            ok += bool(res.success)
+            bar.advance(info=f"{ok}/{len(results)} ok")
+    return [(j, results[j]) for j in jobs]

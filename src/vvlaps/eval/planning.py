@@ -5,11 +5,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
-
-from vvlaps.eval.runner import EpisodeResult
+from vvlaps.eval.runner import EpisodeResult, execute
 from vvlaps.eval.video import VideoRecorder
-from vvlaps.provenance import config_hash, provenance
 from vvlaps.search.cache import SearchCaches
 from vvlaps.search.config import SearchConfig
 from vvlaps.search.library import ChunkLibrary
@@ -20,18 +17,6 @@ from vvlaps.search.pool import InProcessPool, ProcessPool
 def make_pool(sim, workers: int):
     """``workers == 1``: search in the episode's own simulator (it is restored after each search)."""
     return InProcessPool(sim) if workers == 1 else ProcessPool(sim.task, workers, sim.render_mode)
-
-
-def _execute(sim, actions: np.ndarray, video: VideoRecorder | None) -> int:
-    if video is None:
-        return sim.step_chunk(actions).steps
-    n = 0
-    for a in actions:
-        if sim.done:
-            break
-        n += sim.step_chunk(a[None]).steps
-        video.capture(sim)
-    return n
 
 
 def run_planned_episode(
@@ -49,13 +34,16 @@ def run_planned_episode(
     pool=None,
 ) -> EpisodeResult:
     """One episode: the wall budget covers every search and every executed step of the episode."""
-    t0 = time.perf_counter()
-    deadline = t0 + budget_s
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
     condition = "vvlaps" if value_fn is not None else "vlaps"
     sim.reset(init_state)
+    # The budget is for searching and acting: building envs and GL contexts (seconds each) happens before it.
+    pool.warm_up(sim.snapshot(), policy.cameras)
+    sim.observe(policy.cameras)
+    t0 = time.perf_counter()
+    deadline = t0 + budget_s
     if video is not None:
         video.capture(sim)
     decisions: list[dict[str, Any]] = []
@@ -69,7 +57,7 @@ def run_planned_episode(
                 obs = sim.observe(policy.cameras)  # continue reactively
                 chunk = policy.act([obs], sim.task.instruction).chunks[0]
                 actions.extend(chunk.tolist())
-                executed += _execute(sim, chunk, video)
+                executed += execute(sim, chunk, video)
                 continue
             root = sim.snapshot()
             obs = sim.observe(policy.cameras)
@@ -80,7 +68,7 @@ def run_planned_episode(
                 decisions.append({**row, "executed_steps": 0})
                 timed_out = timed_out or res.stats.timed_out
                 break
-            steps = _execute(sim, res.actions, video)
+            steps = execute(sim, res.actions, video)
             actions.extend(res.actions[:steps].tolist())
             executed += steps
             decisions.append(
@@ -96,28 +84,18 @@ def run_planned_episode(
     finally:
         if own_pool:
             pool.close()
-    wall = time.perf_counter() - t0
-    config = dict(config or {})
-    return EpisodeResult(
-        suite=sim.task.suite,
-        task_id=sim.task.task_id,
-        init_state=init_state,
-        instruction=sim.task.instruction,
-        policy=policy.name,
-        success=bool(sim.success),
-        steps=sim.episode_steps,
-        max_steps=sim.task.protocol.max_steps,
-        decisions=len(decisions),
-        wall_time_s=round(wall, 3),
-        seed=seed,
-        render=sim.render_mode,
+    return EpisodeResult.of(
+        sim,
+        policy,
+        init_state,
+        seed,
+        t0,
+        len(decisions),
+        actions,
+        config,
         condition=condition,
         budget_s=budget_s,
         timed_out=timed_out,
         root_level_timeout=bool(not sim.success and executed == 0 and timed_out),
         decision_stats=decisions,
-        config=config,
-        config_hash=config_hash(config),
-        provenance=provenance(),
-        actions=actions,
     )

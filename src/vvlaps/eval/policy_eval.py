@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vvlaps.eval.parallel import run_parallel, worker_simulator
+from vvlaps.eval.parallel import run_episodes, worker_simulator
 
 _POLICIES: dict[tuple[str, str], object] = {}
 
@@ -42,13 +42,5 @@ def run_policy_job(job: PolicyJob):
 
 
 def evaluate_policy(jobs: list[PolicyJob], workers: int, progress: bool = True):
-    from vvlaps.progress import JobProgress
-
-    results = {}
-    with JobProgress("episodes", len(jobs), enabled=progress) as bar:
-        ok = 0
-        for job, res in run_parallel(run_policy_job, jobs, workers):
-            results[job] = res
-            ok += res.success
-            bar.advance(info=f"{ok}/{len(results)} ok")
-    return [(j, results[j]) for j in jobs]
+    """Run the jobs; returns ``[(job, result), ...]`` in job order."""
+    return run_episodes(run_policy_job, jobs, workers, progress)

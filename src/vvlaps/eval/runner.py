@@ -38,6 +38,54 @@ class EpisodeResult:
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
 
+    @classmethod
+    def of(
+        cls,
+        sim,
+        policy: Policy,
+        init_state: int,
+        seed: int,
+        t0: float,
+        decisions: int,
+        actions: list[list[float]],
+        config: dict[str, Any] | None,
+        **extra: Any,
+    ) -> EpisodeResult:
+        """The record of the episode ``sim`` has just finished (started at ``t0``, a perf_counter value)."""
+        config = dict(config or {})
+        return cls(
+            suite=sim.task.suite,
+            task_id=sim.task.task_id,
+            init_state=init_state,
+            instruction=sim.task.instruction,
+            policy=policy.name,
+            success=bool(sim.success),
+            steps=sim.episode_steps,
+            max_steps=sim.task.protocol.max_steps,
+            decisions=decisions,
+            wall_time_s=round(time.perf_counter() - t0, 3),
+            seed=seed,
+            render=sim.render_mode,
+            config=config,
+            config_hash=config_hash(config),
+            provenance=provenance(),
+            actions=actions,
+            **extra,
+        )
+
+
+def execute(sim, actions, video: VideoRecorder | None = None) -> int:
+    """Step ``actions`` (stopping at success or the step limit); with a video, one frame per control step."""
+    if video is None:
+        return sim.step_chunk(actions).steps
+    n = 0
+    for a in actions:
+        if sim.done:
+            break
+        n += sim.step_chunk(a[None]).steps
+        video.capture(sim)
+    return n
+
 
 def run_episode(
     sim,
@@ -63,33 +111,6 @@ def run_episode(
         obs = sim.observe(policy.cameras, privileged=policy.privileged)
         chunk = policy.act([obs], sim.task.instruction).chunks[0]
         decisions += 1
-        if video is None:
-            res = sim.step_chunk(chunk)
-            actions.extend(chunk[: res.steps].tolist())
-        else:
-            for a in chunk:
-                if sim.done:
-                    break
-                sim.step_chunk(a[None])
-                actions.append(a.tolist())
-                video.capture(sim)
-    wall = time.perf_counter() - t0
-    config = dict(config or {})
-    return EpisodeResult(
-        suite=sim.task.suite,
-        task_id=sim.task.task_id,
-        init_state=init_state,
-        instruction=sim.task.instruction,
-        policy=policy.name,
-        success=bool(sim.success),
-        steps=sim.episode_steps,
-        max_steps=sim.task.protocol.max_steps,
-        decisions=decisions,
-        wall_time_s=round(wall, 3),
-        seed=seed,
-        render=sim.render_mode,
-        config=config,
-        config_hash=config_hash(config),
-        provenance=provenance(),
-        actions=actions,
-    )
+        steps = execute(sim, chunk, video)
+        actions.extend(chunk[:steps].tolist())
+    return EpisodeResult.of(sim, policy, init_state, seed, t0, decisions, actions, config)

@@ -94,6 +94,9 @@ class InProcessPool:
     def restart(self, slot: int) -> None:  # pragma: no cover - an in-process simulator cannot die alone
         raise RuntimeError("the in-process simulator cannot be restarted")
 
+    def warm_up(self, state: SimState, cameras: tuple[CameraSpec, ...], timeout: float = 0.0) -> None:
+        self.sim.observe(cameras)  # builds the GL context
+
     def close(self) -> None:
         pass
 
@@ -167,6 +170,17 @@ class ProcessPool:
         self._conns[slot].close()
         self._start(slot)
         self.restarts += 1
+
+    def warm_up(self, state: SimState, cameras: tuple[CameraSpec, ...], timeout: float = 300.0) -> None:
+        """Have every worker build its env and GL context now (a lazy start costs seconds per worker)."""
+        for slot in range(self.size):
+            self.submit(slot, StepRequest(state, np.zeros((1, 7), np.float32), cameras))
+        pending, give_up = set(range(self.size)), time.perf_counter() + timeout
+        while pending and time.perf_counter() < give_up:
+            for slot, rep in self.poll(timeout=1.0):
+                pending.discard(slot)
+                if isinstance(rep, WorkerDied):
+                    self.restart(slot)
 
     def close(self) -> None:
         for c in self._conns:

@@ -1,0 +1,143 @@
+"""`vvlaps compare`: one episode under VLA, VLAPS and V-VLAPS, side by side (what `make demo` runs)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from vvlaps.cli.common import policy_spec
+
+
+def _summary(res) -> dict[str, Any]:
+    ds = res.decision_stats
+    return {
+        "condition": res.condition,
+        "success": res.success,
+        "steps": res.steps,
+        "decisions": res.decisions,
+        "wall_s": res.wall_time_s,
+        "iterations": sum(d["iterations"] for d in ds),
+        "sim_steps": sum(d["sim_steps"] for d in ds),
+        "max_depth": max((d["max_depth"] for d in ds), default=0),
+        "solved_decisions": sum(bool(d["solved"]) for d in ds),
+        "timed_out": res.timed_out,
+        "root_level_timeout": res.root_level_timeout,
+        "root_value_spread": [d["value_spread"].get("root") for d in ds if d.get("value_spread")][:3],
+    }
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from vvlaps.errors import ConfigError
+    from vvlaps.eval.planning import run_planned_episode
+    from vvlaps.eval.runner import run_episode
+    from vvlaps.eval.video import VideoRecorder
+    from vvlaps.io import write_json
+    from vvlaps.policies.registry import default_library, default_render_mode, default_value_head, make_policy
+    from vvlaps.provenance import provenance
+    from vvlaps.search.config import get_preset, parse_overrides
+    from vvlaps.search.library import ChunkLibrary
+    from vvlaps.sim import make_simulator
+    from vvlaps.sim.gl import probe
+    from vvlaps.sim.suites import get_task
+    from vvlaps.value import load_value_head
+
+    task = get_task(args.suite, args.task)
+    task.init_state(args.init_state)
+    policy = make_policy(policy_spec(args.policy), task, seed=args.seed)
+    if policy.readout_dim == 0:
+        raise ConfigError(f"{policy.name} has no readout", "compare needs a VLA (V-VLAPS reads its readout)")
+    library = ChunkLibrary.load(args.library or default_library(policy))
+    value_fn = load_value_head(args.value or default_value_head(policy))
+    cfg = get_preset(args.preset).replace(**parse_overrides(args.search))
+    if args.video:
+        VideoRecorder(args.video)  # validates the path now
+        probe()
+    sim = make_simulator(args.suite, args.task, render=default_render_mode(policy))
+    results = [run_episode(sim, policy, args.init_state, seed=args.seed)]
+    for vf in (None, value_fn):
+        video = VideoRecorder(args.video) if (args.video and vf is not None) else None
+        results.append(
+            run_planned_episode(
+                sim,
+                policy,
+                library,
+                args.init_state,
+                args.budget,
+                cfg,
+                value_fn=vf,
+                workers=args.workers,
+                seed=args.seed,
+                video=video,
+            )
+        )
+        if video is not None:
+            video.save()
+    rows = [_summary(r) for r in results]
+    t = Table(
+        title=f"{task.key} init {args.init_state}: '{task.instruction}' — {policy.name}, "
+        f"budget {args.budget:.0f} s per planned episode"
+    )
+    for col in (
+        "condition",
+        "success",
+        "steps",
+        "decisions",
+        "wall s",
+        "iterations",
+        "sim steps",
+        "max depth",
+        "solved searches",
+        "budget out",
+        "root Q_θ spread",
+    ):
+        t.add_column(col, justify="left" if col == "condition" else "right")
+    for r in rows:
+        spread = ", ".join(f"{x:.3f}" for x in r["root_value_spread"] if x is not None) or "-"
+        t.add_row(
+            r["condition"],
+            "yes" if r["success"] else "no",
+            str(r["steps"]),
+            str(r["decisions"]),
+            f"{r['wall_s']:.1f}",
+            str(r["iterations"]),
+            str(r["sim_steps"]),
+            str(r["max_depth"]),
+            str(r["solved_decisions"]),
+            "yes" if r["timed_out"] else "no",
+            spread if r["condition"] == "vvlaps" else "-",
+        )
+    Console().print(t)
+    if args.out:
+        write_json(
+            args.out,
+            {
+                "summary": rows,
+                "episodes": [r.to_json() for r in results],
+                "search": cfg.to_json(),
+                "provenance": provenance(),
+            },
+        )
+        print(f"wrote {args.out}" + (f" and {args.video}" if args.video else ""))
+    sim.close()
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    c = sub.add_parser("compare", help="one episode under VLA, VLAPS and V-VLAPS, side by side")
+    c.add_argument("--policy", default="compact", help="a VLA spec or checkpoint directory (default: the shipped one)")
+    c.add_argument("--suite", default="libero_object")
+    c.add_argument("--task", type=int, default=0)
+    c.add_argument("--init-state", type=int, default=0)
+    c.add_argument("--budget", type=float, default=120.0, help="wall budget of each planned episode (s)")
+    c.add_argument("--workers", type=int, default=1)
+    c.add_argument("--preset", default="paper")
+    c.add_argument("--search", nargs="*", metavar="KEY=VALUE")
+    c.add_argument("--library", help="default: the one shipped with the policy")
+    c.add_argument("--value", help="default: the value head shipped with the policy")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--video", help="mp4 of the V-VLAPS episode")
+    c.add_argument("--out", help="JSON with the three episode records")
+    c.set_defaults(func=_cmd_compare)

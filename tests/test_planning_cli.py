@@ -1,0 +1,77 @@
+"""`vvlaps run --planner vlaps|vvlaps` and `vvlaps compare` end to end, with a real tiny VLA on disk."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from conftest import make_tiny_policy
+from test_errors import assert_one_line_error, vvlaps
+from vvlaps.policies.compact import save_checkpoint
+from vvlaps.value import ValueHead, save_value_head
+
+
+@pytest.fixture(scope="module")
+def assets(tmp_path_factory, public_library):
+    from vvlaps.sim import get_task
+
+    root = tmp_path_factory.mktemp("assets")
+    policy = make_tiny_policy([get_task("libero_object", 0).instruction])
+    save_checkpoint(root / "vla", policy.ckpt)
+    public_library.save(root / "vla" / "library.npy")  # shipped beside the checkpoint: found by default
+    save_value_head(root / "vla" / "value_head", ValueHead(24, 16))
+    return root / "vla"
+
+
+def _run(vla, out, *extra):
+    return vvlaps(
+        "run",
+        "--policy",
+        f"compact:{vla}",
+        "--task",
+        "0",
+        "--init-state",
+        "1",
+        "--budget",
+        "8",
+        "--preset",
+        "debug",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        *extra,
+    )
+
+
+def test_vlaps_episode_record_and_determinism(assets, tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    for out in (a, b):
+        proc = _run(assets, out, "--planner", "vlaps")
+        assert proc.returncode == 0, proc.stderr
+        assert "vlaps:" in proc.stdout and "iterations" in proc.stdout
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["condition"] == "vlaps" and ra["budget_s"] == 8.0 and ra["decision_stats"]
+    d0 = ra["decision_stats"][0]
+    for key in ("iterations", "nodes", "max_depth", "sim_steps", "time", "root_children", "timed_out"):
+        assert key in d0
+    assert set(d0["time"]) == {"sim", "render", "policy", "value", "tree", "wall"}
+    assert ra["config"]["search"]["iterations"] == 20, "the debug preset, recorded with the result"
+    assert ra["wall_time_s"] < 8.0 * 1.05 + 1.0, "budget overshoot"
+    if ra["timed_out"] == rb["timed_out"] and ra["steps"] == rb["steps"]:
+        assert ra["actions"] == rb["actions"], "same seed, --workers 1: the same actions"
+
+
+def test_vvlaps_and_its_errors(assets, tmp_path):
+    out = tmp_path / "v.json"
+    proc = _run(assets, out, "--planner", "vvlaps", "--search", "iterations=6")
+    assert proc.returncode == 0, proc.stderr
+    rec = json.loads(out.read_text())
+    assert rec["condition"] == "vvlaps" and rec["config"]["search"]["iterations"] == 6
+    kids = rec["decision_stats"][0]["root_children"]
+    assert kids and any(k["value_est"] is not None for k in kids)
+    assert_one_line_error(_run(assets, out, "--planner", "vlaps", "--search", "c_puc=2"), "bad search option")
+    assert_one_line_error(_run(assets, out, "--planner", "vlaps", "--preset", "papr"), "did you mean 'paper'")
+    assert_one_line_error(vvlaps("run", "--planner", "vvlaps", "--budget", "5"), "has no readout")
+    assert_one_line_error(vvlaps("run", "--policy", f"compact:{assets}", "--planner", "vlaps"), "positive --budget")
