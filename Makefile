@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.vvlaps-installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench install clean
+.PHONY: demo test lint bench assets install clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "vvlaps needs Python >= 3.11; set PYTHON=python3.11")'
@@ -21,9 +21,10 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 install: $(STAMP)
 
+# The shipped "weak" compact VLA (the one meant for planning experiments) under VLA, VLAPS and V-VLAPS.
+DEMO_ARGS ?= --policy compact:libero_object_weak --suite libero_object --task 0 --init-state 0 --budget 120
 demo: $(STAMP)
-	$(BIN)/vvlaps run --suite libero_object --task 0 --init-state 0 --policy expert \
-		--video demo/expert_libero_object_t0_i0.mp4 --out demo/expert_libero_object_t0_i0.json
+	$(BIN)/vvlaps compare $(DEMO_ARGS) --video demo/vvlaps_libero_object_t0_i0.mp4 --out demo/compare.json
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
@@ -31,6 +32,12 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/sim_throughput.py
+	$(BIN)/python benchmarks/policy_latency.py
+	$(BIN)/python benchmarks/search_throughput.py
+
+# Rebuild the shipped compact-VLA bundles from scratch (hours on 2 cores; see scripts/build_assets.sh).
+assets: $(STAMP)
+	PATH=$(CURDIR)/$(BIN):$$PATH ./scripts/build_assets.sh
 
 clean:
 	rm -rf $(VENV) demo benchmarks/results

@@ -13,11 +13,11 @@ from vvlaps.errors import VvlapsError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from vvlaps.cli import data, episodes, train
+    from vvlaps.cli import compare, data, episodes, grid, train
 
     p = argparse.ArgumentParser(prog="vvlaps", description="Test-time search over VLA policies in LIBERO.")
     sub = p.add_subparsers(dest="command", required=True)
-    for module in (episodes, data, train):
+    for module in (episodes, compare, data, train, grid):
         module.register(sub)
     return p
 

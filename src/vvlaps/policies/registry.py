@@ -8,7 +8,13 @@ from vvlaps.errors import ConfigError
 from vvlaps.policies.base import Policy
 from vvlaps.sim.suites import TaskSpec
 
-KINDS = ("expert", "compact (the shipped checkpoint)", "compact:DIR", "octo:PATH[@STEP]")
+KINDS = (
+    "expert",
+    "compact (the shipped checkpoint)",
+    "compact:NAME (a shipped one)",
+    "compact:DIR",
+    "octo:PATH[@STEP]",
+)
 
 
 def _options(text: str) -> dict[str, str]:
@@ -24,6 +30,21 @@ def _options(text: str) -> dict[str, str]:
 def shipped_checkpoint(name: str = "compact_libero_object") -> Path:
     """The compact-VLA checkpoint committed with the package (see MODEL_CARD.md beside it)."""
     return Path(__file__).resolve().parent.parent / "assets" / name
+
+
+def shipped_names() -> list[str]:
+    root = shipped_checkpoint().parent
+    return sorted(p.name.removeprefix("compact_") for p in root.glob("compact_*") if (p / "config.json").is_file())
+
+
+def resolve_compact(rest: str) -> Path:
+    """``""`` -> the default shipped checkpoint; a shipped name (e.g. ``libero_object_weak``); else a directory."""
+    if not rest:
+        return shipped_checkpoint()
+    named = shipped_checkpoint().parent / f"compact_{rest}"
+    if not Path(rest).exists() and (named / "config.json").is_file():
+        return named
+    return Path(rest)
 
 
 def _beside(policy: Policy, name: str, what: str, flag: str) -> Path:
@@ -60,7 +81,7 @@ def make_policy(spec: str, task: TaskSpec, seed: int = 0) -> Policy:
     if kind == "compact":
         from vvlaps.policies.compact import CompactPolicy
 
-        return CompactPolicy.load(rest or shipped_checkpoint())
+        return CompactPolicy.load(resolve_compact(rest))
     if kind == "octo":
         from vvlaps.policies.octo import make_octo_policy
 

@@ -1,0 +1,269 @@
+"""What a grid runs: a dataclass loaded from YAML (or flags), validated field by field, plus named presets.
+
+A grid is the cross product conditions × suites × tasks × init states × budgets × seeds. The reactive VLA has no
+budget, so it is run once per (suite, task, init state, seed) whatever the budgets are: its column in the paper's
+table is one column, and running it twice would only cost time.
+
+Fields split in two: the *what* (everything an episode's result can depend on, plus the layout of the grid),
+which is hashed and stored with every row, and the *how* (``RUNTIME_FIELDS``: where results go, which backend,
+how many workers), which is not hashed, so moving a grid to Ray or to more workers never re-runs an episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vvlaps.errors import ConfigError
+
+CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps")
+PLANNED: frozenset[str] = frozenset({"vlaps", "vvlaps"})
+BACKENDS: tuple[str, ...] = ("local", "ray")
+# Not part of the config hash: they change how a grid runs, never what an episode does.
+RUNTIME_FIELDS: frozenset[str] = frozenset({"db", "backend", "address", "workers", "retries", "threads"})
+
+# A task selection: "all", an id list like "0-4" / "0,3,6", a YAML list [0, 3], or {sample: N, seed: S}
+# (N distinct task ids drawn with numpy's default_rng(S), then sorted: the paper's 10 libero_90 tasks).
+TaskSelection = str | list[int] | dict[str, int]
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """One evaluation grid.
+
+    Attributes:
+        name: a label for reports and the progress view.
+        policy: a registry spec (``compact`` = the shipped checkpoint, ``compact:DIR``, ``octo:PATH``, ``expert``).
+        conditions: any of ``vla``, ``vlaps``, ``vvlaps``.
+        suites: LIBERO suites.
+        tasks: the task selection used for every suite without an entry in ``suite_tasks``.
+        suite_tasks: per-suite task selections (the paper: ``{libero_90: {sample: 10, seed: 0}}``).
+        init_states: fixed init-state ids, e.g. ``0-9``.
+        budgets: wall-time budgets in seconds of each planned episode.
+        seeds: episode seeds (search sampling; the VLA is deterministic).
+        search_preset, search: the MCTS preset and per-field overrides (`vvlaps.search.config`).
+        library: the action-chunk library (.npy); None: the one shipped beside the policy.
+        value_head: one directory for every suite, a ``{suite: dir}`` mapping (the paper trains one head per
+            suite), or None: the head shipped beside the policy.
+        render: ``exact`` / ``fast``; None: the policy's training render mode.
+        limits: ``libero`` (the standard max steps) or ``vlaps`` (the public VLAPS code's).
+        max_steps: override of the per-suite step limit; for smoke tests only (reports flag it).
+        search_workers: simulator processes per planned episode (1: in the episode's own process).
+        videos: record an mp4 of every episode (beside the database, linked from the report).
+        db, backend, address, workers, retries, threads: how to run (not hashed; see module doc).
+    """
+
+    name: str = "grid"
+    policy: str = "compact"
+    conditions: tuple[str, ...] = CONDITIONS
+    suites: tuple[str, ...] = ("libero_object",)
+    tasks: TaskSelection = "all"
+    suite_tasks: dict[str, TaskSelection] = field(default_factory=dict)
+    init_states: str | list[int] = "0-9"
+    budgets: tuple[float, ...] = (600.0, 1800.0)
+    seeds: tuple[int, ...] = (0,)
+    search_preset: str = "paper"
+    search: dict[str, Any] = field(default_factory=dict)
+    library: str | None = None
+    value_head: str | dict[str, str] | None = None
+    render: str | None = None
+    limits: str = "libero"
+    max_steps: int | None = None
+    search_workers: int = 1
+    videos: bool = False
+    db: str = "results.sqlite"
+    backend: str = "local"
+    address: str | None = None
+    workers: int = 2
+    retries: int = 2
+    threads: int = 1  # torch threads per worker: 1 keeps workers from fighting over cores, and results identical
+
+    def __post_init__(self) -> None:
+        # Normalise what YAML gives (lists, ints) into the declared types, then validate.
+        set_ = object.__setattr__
+        set_(self, "conditions", tuple(str(c) for c in _as_list(self.conditions, "conditions")))
+        set_(self, "suites", tuple(str(s) for s in _as_list(self.suites, "suites")))
+        set_(self, "budgets", tuple(_number(b, "budgets") for b in _as_list(self.budgets, "budgets")))
+        set_(self, "seeds", tuple(_integer(s, "seeds") for s in _as_list(self.seeds, "seeds")))
+        set_(self, "suite_tasks", dict(self.suite_tasks or {}))
+        set_(self, "search", dict(self.search or {}))
+        self._validate()
+
+    def _validate(self) -> None:
+        from vvlaps.sim.suites import MAX_STEPS, SUITES
+
+        def need(ok: bool, problem: str, fix: str | None = None) -> None:
+            if not ok:
+                raise ConfigError(f"grid config: {problem}", fix)
+
+        need(bool(self.conditions), "no conditions", f"list some of: {', '.join(CONDITIONS)}")
+        for c in self.conditions:
+            need(c in CONDITIONS, f"unknown condition '{c}'", f"choose from: {', '.join(CONDITIONS)}")
+        need(len(set(self.conditions)) == len(self.conditions), "a condition is listed twice")
+        need(bool(self.suites), "no suites", f"list some of: {', '.join(SUITES)}")
+        for s in (*self.suites, *self.suite_tasks):
+            need(s in SUITES, f"unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
+        need(len(set(self.suites)) == len(self.suites), "a suite is listed twice")
+        if PLANNED & set(self.conditions):
+            need(bool(self.budgets), "planned conditions need at least one budget", "e.g. budgets: [600, 1800]")
+        need(all(b > 0 for b in self.budgets), "budgets must be positive seconds")
+        need(len(set(self.budgets)) == len(self.budgets), "a budget is listed twice")
+        need(bool(self.seeds) and len(set(self.seeds)) == len(self.seeds), "seeds must be a non-empty distinct list")
+        need(self.limits in MAX_STEPS, f"unknown limits '{self.limits}'", f"choose from: {', '.join(MAX_STEPS)}")
+        need(self.render in (None, "exact", "fast"), f"unknown render mode '{self.render}'", "exact or fast")
+        need(self.max_steps is None or self.max_steps >= 1, "max_steps must be >= 1")
+        need(self.search_workers >= 1, "search_workers must be >= 1")
+        need(self.backend in BACKENDS, f"unknown backend '{self.backend}'", f"choose from: {', '.join(BACKENDS)}")
+        need(self.workers >= 1, "workers must be >= 1")
+        need(self.retries >= 0 and self.threads >= 1, "retries must be >= 0 and threads >= 1")
+        if isinstance(self.value_head, dict):
+            for s in self.value_head:
+                need(s in SUITES, f"value_head names unknown suite '{s}'")
+        for sel in (self.tasks, *self.suite_tasks.values()):
+            _check_selection(sel)
+        from vvlaps.search.config import get_preset, parse_overrides
+
+        get_preset(self.search_preset)  # one-line error naming the presets
+        parse_overrides([f"{k}={v}" for k, v in self.search.items()])  # unknown keys / bad types fail now
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def what(self) -> dict[str, Any]:
+        """The hashed part, JSON-ready."""
+        return {k: v for k, v in self.to_json().items() if k not in RUNTIME_FIELDS}
+
+    def to_json(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    def replace(self, **changes: Any) -> GridConfig:
+        _check_keys(changes)
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], base: GridConfig | None = None) -> GridConfig:
+        """Fields from ``data`` over ``base`` (default: the dataclass defaults); a ``preset`` key picks the base."""
+        data = dict(data)
+        preset = data.pop("preset", None)
+        if preset is not None:
+            base = get_grid_preset(str(preset))
+        _check_keys(data)
+        return (base or cls()).replace(**data) if data else (base or cls())
+
+
+def load_grid_config(path: str | Path, base: GridConfig | None = None) -> GridConfig:
+    """A YAML grid file (safe_load only: a config file never runs code)."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"no grid config at {p}", "write one (docs/grid.md) or use --preset paper")
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p} is not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p} must hold a mapping of grid fields", "see docs/grid.md")
+    return GridConfig.from_dict(data, base)
+
+
+def paper_grid() -> GridConfig:
+    """The paper's grid: 3 conditions × 5 suites × 10 tasks × 10 init states × {600, 1800} s (docs/ALGORITHM.md)."""
+    from vvlaps.sim.suites import SUITES
+
+    return GridConfig(
+        name="paper",
+        conditions=CONDITIONS,
+        suites=SUITES,
+        tasks="all",
+        suite_tasks={"libero_90": {"sample": 10, "seed": 0}},
+        init_states="0-9",
+        budgets=(600.0, 1800.0),
+        seeds=(0,),
+        search_preset="paper",
+    )
+
+
+def smoke_grid() -> GridConfig:
+    """Minutes, not days: every condition on 2 tasks × 2 init states of libero_object with tiny searches."""
+    return GridConfig(
+        name="smoke",
+        suites=("libero_object",),
+        tasks="0-1",
+        init_states="0-1",
+        budgets=(30.0,),
+        search_preset="debug",
+    )
+
+
+GRID_PRESETS = {"paper": paper_grid, "smoke": smoke_grid}
+
+
+def get_grid_preset(name: str) -> GridConfig:
+    if name not in GRID_PRESETS:
+        close = difflib.get_close_matches(name, GRID_PRESETS, n=1)
+        hint = f"did you mean '{close[0]}'? " if close else ""
+        raise ConfigError(f"unknown grid preset '{name}'", f"{hint}choose one of: {', '.join(GRID_PRESETS)}")
+    return GRID_PRESETS[name]()
+
+
+def select_tasks(selection: TaskSelection, n_tasks: int) -> list[int]:
+    """Resolve a task selection against a suite of ``n_tasks`` tasks (sorted, distinct ids)."""
+    import numpy as np
+
+    from vvlaps.eval.parallel import parse_ids
+
+    _check_selection(selection)
+    if isinstance(selection, dict):
+        n, seed = int(selection["sample"]), int(selection.get("seed", 0))
+        if not 1 <= n <= n_tasks:
+            raise ConfigError(f"grid config: cannot sample {n} of {n_tasks} tasks")
+        return sorted(int(t) for t in np.random.default_rng(seed).choice(n_tasks, size=n, replace=False))
+    if selection == "all":
+        return list(range(n_tasks))
+    text = ",".join(map(str, selection)) if isinstance(selection, list) else str(selection)
+    return sorted(set(parse_ids(text, n_tasks, "task id")))
+
+
+def _check_selection(sel: Any) -> None:
+    ok = (
+        isinstance(sel, str)
+        or (isinstance(sel, list) and all(isinstance(t, int) for t in sel))
+        or (isinstance(sel, dict) and "sample" in sel and set(sel) <= {"sample", "seed"})
+    )
+    if not ok:
+        raise ConfigError(f"grid config: bad task selection {sel!r}", "use all, '0-4', [0, 3] or {sample: 10, seed: 0}")
+
+
+def _check_keys(data: dict[str, Any]) -> None:
+    names = [f.name for f in dataclasses.fields(GridConfig)]
+    for key in data:
+        if key not in names:
+            close = difflib.get_close_matches(key, names, n=1)
+            hint = f"did you mean '{close[0]}'?" if close else f"known fields: {', '.join(names)}"
+            raise ConfigError(f"grid config: unknown field '{key}'", hint)
+
+
+def _as_list(v: Any, what: str) -> list[Any]:
+    if isinstance(v, str):
+        return [x.strip() for x in v.split(",") if x.strip()]
+    if isinstance(v, int | float):
+        return [v]
+    if isinstance(v, list | tuple):
+        return list(v)
+    raise ConfigError(f"grid config: {what} must be a list, got {v!r}")
+
+
+def _number(v: Any, what: str) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"grid config: {what} holds {v!r}, not a number") from None
+
+
+def _integer(v: Any, what: str) -> int:
+    if isinstance(v, bool) or not (isinstance(v, int) or (isinstance(v, str) and v.strip().lstrip("-").isdigit())):
+        raise ConfigError(f"grid config: {what} holds {v!r}, not an integer")
+    return int(v)

@@ -1,0 +1,224 @@
+"""From a `GridConfig` to concrete episodes: resolve every default once, fingerprint the inputs, expand, key.
+
+The *resolved* config is a plain JSON document: concrete task ids per suite (the libero_90 sample included), init
+states, library and value-head paths with content fingerprints, the full search config, and per (condition,
+suite) the *settings* an episode's result depends on. It is stored once in the results store under its hash;
+every row points to it. Expansion works from that document alone, so `vvlaps grid-status` can count the grid's
+cells from the store without loading a policy.
+
+An episode's key is the hash of (condition, suite, task, init state, budget, seed, settings hash). Hence:
+rerunning the same grid skips done episodes; extending a grid (another budget, suite or condition) runs only the
+new ones; changing what an episode depends on (search options, library, value head, checkpoint *contents*) makes
+new keys, so stale results are never mistaken for new ones. The git revision is deliberately not in the key:
+resuming after a small code fix keeps the finished episodes, and every row records the revision it ran under.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vvlaps.errors import ConfigError
+from vvlaps.grid.config import PLANNED, GridConfig, select_tasks
+from vvlaps.provenance import config_hash
+
+FORMAT = "vvlaps-grid/1"
+_BIG_FILE = 256 << 20  # files above this are fingerprinted by size + mtime, not read (e.g. Octo checkpoints)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What every worker needs besides the episode's coordinates (small, picklable: it travels with each job)."""
+
+    policy: str
+    render: str
+    limits: str
+    max_steps: int | None
+    library: str | None
+    search: str  # the SearchConfig as sorted JSON (a dict would make the frozen dataclass unhashable)
+    value_heads: tuple[tuple[str, str], ...]  # (suite, directory)
+    search_workers: int
+    videos: bool
+    config_hash: str
+
+    def value_head(self, suite: str) -> str:
+        return dict(self.value_heads)[suite]
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    condition: str
+    suite: str
+    task_id: int
+    init_state: int
+    budget_s: float | None  # None for the reactive VLA
+    seed: int
+    settings_hash: str
+    key: str
+    spec: RunSpec
+
+    @property
+    def cell(self) -> tuple[str, str, float | None]:
+        """The report's cell: (suite, condition, budget)."""
+        return (self.suite, self.condition, self.budget_s)
+
+    def label(self) -> str:
+        b = "" if self.budget_s is None else f" {self.budget_s:g}s"
+        return f"{self.condition}{b} {self.suite}/{self.task_id} init {self.init_state} seed {self.seed}"
+
+
+def episode_key(
+    condition: str, suite: str, task_id: int, init_state: int, budget_s: float | None, seed: int, settings: str
+) -> str:
+    payload = json.dumps([condition, suite, task_id, init_state, budget_s, seed, settings])
+    return hashlib.blake2b(payload.encode(), digest_size=12).hexdigest()
+
+
+def fingerprint(path: str | Path) -> str:
+    """Content hash of a file or a directory's files (names + bytes), so a retrained checkpoint gets new keys."""
+    p = Path(path)
+    h = hashlib.blake2b(digest_size=8)
+    files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file() and not _ignored(f, p))
+    if not files:
+        raise ConfigError(f"nothing to fingerprint at {p}")
+    for f in files:
+        h.update(str(f.relative_to(p) if f != p else f.name).encode())
+        st = f.stat()
+        if st.st_size > _BIG_FILE:
+            h.update(f"{st.st_size}:{st.st_mtime_ns}".encode())
+            continue
+        with f.open("rb") as fh:
+            for block in iter(lambda fh=fh: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def _ignored(f: Path, root: Path) -> bool:
+    # Hidden temp files of atomic writes and the library / value head beside a checkpoint (fingerprinted apart).
+    rel = f.relative_to(root).parts
+    return any(part.startswith(".") for part in rel) or rel[0] in ("library.npy", "value_head")
+
+
+def _policy_fingerprint(spec: str, policy: Any) -> str:
+    root = getattr(policy, "checkpoint_dir", None)
+    if root is not None and Path(root).exists():
+        return fingerprint(root)
+    _, _, rest = spec.partition(":")
+    path = rest.split("@")[0]
+    return (
+        fingerprint(path) if path and Path(path).exists() else hashlib.blake2b(spec.encode(), digest_size=8).hexdigest()
+    )
+
+
+def resolve(cfg: GridConfig) -> dict[str, Any]:
+    """Every default made concrete and checked (one-line errors before any episode starts)."""
+    from vvlaps.policies.registry import default_library, default_render_mode, default_value_head, make_policy
+    from vvlaps.search.config import get_preset, parse_overrides
+    from vvlaps.sim.suites import get_task, num_tasks
+
+    tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
+    inits: dict[str, list[int]] = {}
+    for s in cfg.suites:
+        from vvlaps.eval.parallel import parse_ids
+
+        n_init = min(get_task(s, t).num_init_states for t in tasks[s])
+        text = ",".join(map(str, cfg.init_states)) if isinstance(cfg.init_states, list) else str(cfg.init_states)
+        inits[s] = sorted(set(parse_ids(text, n_init, "init-state id")))
+    first = get_task(cfg.suites[0], tasks[cfg.suites[0]][0])
+    policy = make_policy(cfg.policy, first)
+    planned = [c for c in cfg.conditions if c in PLANNED]
+    if "vvlaps" in cfg.conditions and policy.readout_dim == 0:
+        raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", "drop vvlaps")
+    render = cfg.render or default_render_mode(policy)
+    search = (
+        get_preset(cfg.search_preset).replace(**parse_overrides([f"{k}={v}" for k, v in cfg.search.items()])).to_json()
+    )
+    library = lib_fp = None
+    if planned:
+        from vvlaps.search.library import ChunkLibrary
+
+        library = str(Path(cfg.library or default_library(policy)).resolve())
+        ChunkLibrary.load(library)  # a broken library fails here, not in every worker
+        lib_fp = fingerprint(Path(library).with_suffix(".npy"))
+    value_heads: dict[str, dict[str, str]] = {}
+    if "vvlaps" in cfg.conditions:
+        from vvlaps.value import load_value_head
+
+        for s in cfg.suites:
+            if isinstance(cfg.value_head, dict):
+                if s not in cfg.value_head:
+                    raise ConfigError(f"grid config: value_head has no entry for {s}", "add one per suite")
+                path = cfg.value_head[s]
+            else:
+                path = cfg.value_head or default_value_head(policy)
+            head = load_value_head(path)
+            if head.readout_dim != policy.readout_dim:
+                raise ConfigError(
+                    f"value head {path} reads {head.readout_dim}-d readouts, {policy.name} emits {policy.readout_dim}"
+                )
+            value_heads[s] = {"path": str(Path(path).resolve()), "fingerprint": fingerprint(path)}
+    pol = {"spec": cfg.policy, "name": policy.name, "fingerprint": _policy_fingerprint(cfg.policy, policy)}
+    base = {"policy": pol["fingerprint"], "render": render, "limits": cfg.limits, "max_steps": cfg.max_steps}
+    settings: dict[str, dict[str, dict[str, Any]]] = {}
+    for c in cfg.conditions:
+        settings[c] = {}
+        for s in cfg.suites:
+            st = dict(base)
+            if c in PLANNED:  # the VLA's results do not depend on search, library or value head
+                st |= {"search": search, "library": lib_fp, "search_workers": cfg.search_workers}
+            if c == "vvlaps":
+                st["value_head"] = value_heads[s]["fingerprint"]
+            settings[c][s] = {"settings": st, "hash": config_hash(st)}
+    resolved = {
+        "format": FORMAT,
+        "grid": cfg.what(),
+        "policy": {**pol, "readout_dim": policy.readout_dim},
+        "render": render,
+        "tasks": tasks,
+        "init_states": inits,
+        "search": search,
+        "library": {"path": library, "fingerprint": lib_fp},
+        "value_heads": value_heads,
+        "settings": settings,
+    }
+    return resolved
+
+
+def resolved_hash(resolved: dict[str, Any]) -> str:
+    return config_hash(resolved)
+
+
+def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
+    """The grid's episodes, ordered task by task (a worker keeps one simulator; switching tasks costs seconds)."""
+    g = resolved["grid"]
+    spec = RunSpec(
+        policy=resolved["policy"]["spec"],
+        render=resolved["render"],
+        limits=g["limits"],
+        max_steps=g["max_steps"],
+        library=resolved["library"]["path"],
+        search=json.dumps(resolved["search"], sort_keys=True),
+        value_heads=tuple(sorted((s, v["path"]) for s, v in resolved["value_heads"].items())),
+        search_workers=g["search_workers"],
+        videos=bool(g["videos"]),
+        config_hash=resolved_hash(resolved),
+    )
+    jobs = []
+    for suite in g["suites"]:
+        for task in resolved["tasks"][suite]:
+            for init in resolved["init_states"][suite]:
+                for seed in g["seeds"]:
+                    for cond in g["conditions"]:
+                        sh = resolved["settings"][cond][suite]["hash"]
+                        for budget in g["budgets"] if cond in PLANNED else [None]:
+                            key = episode_key(cond, suite, task, init, budget, seed, sh)
+                            jobs.append(EpisodeJob(cond, suite, task, init, budget, seed, sh, key, spec))
+    return jobs
+
+
+def cells(jobs: list[EpisodeJob]) -> list[tuple[str, str, float | None]]:
+    """Distinct cells in grid order."""
+    return list(dict.fromkeys(j.cell for j in jobs))
