@@ -7,7 +7,7 @@ A `Simulator` owns one env. Search code only ever talks to it through `snapshot`
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -39,6 +39,24 @@ class Pose:
 
 
 @dataclass(frozen=True)
+class Boxes:
+    """Oriented boxes in the world: centres float64[n, 3], rotations float64[n, 3, 3] (box axes as columns),
+    half-extents float64[n, 3]."""
+
+    center: np.ndarray
+    rot: np.ndarray
+    half: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.center)
+
+    def distance(self, point: np.ndarray) -> np.ndarray:
+        """float64[n]: Euclidean distance from ``point`` to each box (0 inside)."""
+        local = np.einsum("nji,nj->ni", self.rot, np.asarray(point)[None] - self.center)
+        return np.linalg.norm(np.maximum(np.abs(local) - self.half, 0.0), axis=1)
+
+
+@dataclass(frozen=True)
 class Scene:
     """Privileged state for scripted experts: where things are, not what the cameras see.
 
@@ -52,6 +70,17 @@ class Scene:
         gripper_qpos: the two finger joint positions.
         gripper_action: the Panda gripper's integrated command, float64[2]: [+1, −1] open … [−1, +1] closed.
         contacts: names of BDDL objects currently touching both fingers.
+        local_aabbs: each object's colliding-geom box in its own body frame, float64[2, 3] (with the object's quat
+            this is an oriented box: what a grasp yaw needs when a box is turned on the table).
+        joint_ranges: [low, high] of each articulated fixture joint, by joint name.
+        joint_axes / joint_anchors: each such joint's world axis (unit) and a world point on it.
+        joint_parts: world AABBs, float64[n, 2, 3], of the colliding geoms that the joint moves (a drawer's
+            box and handle, a door's panel and handle, a knob's ridge), one row per geom.
+        touching: pairs of BDDL objects / fixtures in contact, each as a sorted (name, name) tuple.
+        robot_base: world position of the robot's base body (reach heuristics).
+        geom_boxes: the oriented boxes of each object's and fixture's colliding geoms (an articulated fixture's
+            overall AABB hides its open drawer and the space under its top; a turned cabinet's thin walls have fat
+            AABBs, hence oriented boxes).
     """
 
     objects: Mapping[str, Pose]
@@ -64,6 +93,14 @@ class Scene:
     gripper_qpos: np.ndarray
     gripper_action: np.ndarray
     contacts: frozenset[str]
+    local_aabbs: Mapping[str, np.ndarray] = field(default_factory=dict)
+    joint_ranges: Mapping[str, np.ndarray] = field(default_factory=dict)
+    joint_axes: Mapping[str, np.ndarray] = field(default_factory=dict)
+    joint_anchors: Mapping[str, np.ndarray] = field(default_factory=dict)
+    joint_parts: Mapping[str, np.ndarray] = field(default_factory=dict)
+    touching: frozenset[tuple[str, str]] = frozenset()
+    geom_boxes: Mapping[str, Boxes] = field(default_factory=dict)
+    robot_base: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def gripper_closure(self) -> float:

@@ -21,7 +21,13 @@ def plan_object(task: TaskSpec) -> list[Skill]:
     return [PickPlace(obj=p[1], target=p[2]) for p in task.problem.goal if p[0] == "in"]
 
 
-PLANNERS: dict[str, Callable[[TaskSpec], list[Skill]]] = {"libero_object": plan_object}
+def _suite_planners() -> dict[str, Callable[[TaskSpec], list[Skill]]]:
+    from vvlaps.policies.experts import suites
+
+    return {"libero_spatial": suites.plan_spatial, "libero_goal": suites.plan_goal, "libero_10": suites.plan_10}
+
+
+PLANNERS: dict[str, Callable[[TaskSpec], list[Skill]]] = {"libero_object": plan_object, **_suite_planners()}
 
 
 class ScriptedExpert:
@@ -53,7 +59,13 @@ class ScriptedExpert:
 
     def reset(self, seed: int | None = None) -> None:
         self.skills = PLANNERS[self.task.suite](self.task)
+        self.finished: list[Skill] = []  # skills done (or given up), kept for their retry counts
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
+
+    @property
+    def retries(self) -> int:
+        """Retries of every skill this episode, finished ones included."""
+        return sum(getattr(s, "retries", 0) for s in self.finished + self.skills)
 
     @property
     def phase(self) -> str:
@@ -72,7 +84,7 @@ class ScriptedExpert:
         while self.skills and action is None:
             action = self.skills[0](scene, self.chunk_len)
             if action is None:
-                self.skills.pop(0)
+                self.finished.append(self.skills.pop(0))
         if action is None:
             action = np.array([0, 0, 0, 0, 0, 0, OPEN])
         chunk = np.repeat(action[None], self.chunk_len, axis=0)

@@ -1,0 +1,81 @@
+"""Swing a hinged door shut (the microwave's), pushing it round its hinge with the closed gripper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vvlaps.policies.experts.basic import Phased
+from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, xy_dist, yawed
+from vvlaps.sim.types import Scene
+
+
+@dataclass
+class CloseDoor(Phased):
+    """Swing a hinged door shut (the microwave's) by pushing near its free edge with the closed gripper.
+
+    The push point rides on the door: ``reach`` of the way out from the hinge on the panel's centre line, and a
+    finger's width on the side the door has to move away from; the target leads it along the swing's tangent.
+    Done when the joint passes ``goal_q`` (LIBERO's microwave is closed above -0.005 rad).
+    """
+
+    joint: str = ""
+    goal_q: float = -0.002
+    direction: float = 1.0  # sign of dq when closing
+    reach: float = 0.75  # fraction of the door's width from the hinge
+    height: float = 0.5  # fraction of the door's height from its bottom
+    max_phase_chunks: int = 30
+
+    def _push_point(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, float]:
+        anchor = scene.joint_anchors[self.joint]
+        axis = scene.joint_axes[self.joint]
+        parts = scene.joint_parts[self.joint]
+        sizes = np.prod(parts[:, 1] - parts[:, 0] + 1e-4, axis=1)
+        panel = parts[int(np.argmax(sizes))]
+        center = panel.mean(axis=0)
+        radial = center[:2] - anchor[:2]
+        width = 2.0 * float(np.linalg.norm(radial))
+        radial /= np.linalg.norm(radial) + 1e-9
+        sense = self.direction * np.sign(axis[2])  # +1: the door turns counter-clockwise seen from above
+        tangent = sense * np.array([-radial[1], radial[0]])
+        z = float(panel[0, 2] + self.height * (panel[1, 2] - panel[0, 2]))
+        point = anchor[:2] + radial * self.reach * width - tangent * 0.03
+        return np.array([point[0], point[1], z]), tangent, float(np.arctan2(tangent[1], tangent[0]))
+
+    def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
+        self.tick()
+        q = scene.joints[self.joint]
+        point, tangent, yaw = self._push_point(scene)
+        mat = yawed(TOP_DOWN, yaw)  # the fingers' broad side faces the push
+        eef = scene.eef_pos
+        if (q - self.goal_q) * self.direction >= 0 and self.phase not in ("retreat", "done"):
+            self.go("retreat")
+        if self.phase in ("reach", "back_off"):
+            above = point + np.array([0.0, 0.0, 0.1])
+            if xy_dist(eef, above) < 0.015:
+                self.go("lower")
+            else:
+                z = max(eef[2], above[2]) if xy_dist(eef, above) > 0.05 else above[2]
+                return self.move(scene, [above[0], above[1], z], CLOSE, mat, fine=False)
+        if self.phase == "lower":
+            if abs(eef[2] - point[2]) < 0.012:
+                self.go("push")
+            else:
+                return self.move(scene, point, CLOSE, mat, speed=0.7)
+        if self.phase == "push":
+            self.chunks_in_phase = min(self.chunks_in_phase, 10)
+            target = point + np.append(tangent, 0.0) * 0.06
+            return self.move(scene, target, CLOSE, mat, fine=False)
+        if self.phase == "retreat":
+            back = point - np.append(tangent, 0.0) * 0.05 + np.array([0.0, 0.0, 0.06])
+            if np.linalg.norm(eef - back) < 0.03:
+                self.go("done")
+            else:
+                return self.move(scene, back, CLOSE, mat, fine=False)
+        if self.phase in ("done", "failed"):
+            return None
+        return self.move(scene, eef, CLOSE, mat, fine=False)
+
+
+__all__ = ["CloseDoor"]

@@ -1,0 +1,148 @@
+"""Per-suite planners: BDDL goal predicates -> a list of skills (see `expert.py`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from vvlaps.policies.experts.articulated import OpenDrawer, PushDrawer, TurnKnob, drawer_drop_point
+from vvlaps.policies.experts.basic import Settle
+from vvlaps.policies.experts.door import CloseDoor
+from vvlaps.policies.experts.grasps import BoxGrasp, MugGrasp, RimGrasp
+from vvlaps.policies.experts.motion import TILT
+from vvlaps.policies.experts.pick_place import PickPlace, PickPlaceParams
+from vvlaps.policies.experts.push import Push
+from vvlaps.sim.suites import TaskSpec
+from vvlaps.sim.types import Scene
+
+Skill = Callable[[Scene, int], "np.ndarray | None"]
+
+
+def table_params(**overrides) -> PickPlaceParams:
+    """PickPlace geometry for the table-top suites (table at z≈0.9, or ≈0.44 in the living room): the carry
+    height follows the obstacles instead of libero_object's absolute 0.30 m, and objects are placed by their body
+    origin because that is what LIBERO's On/In predicates test."""
+    base = dict(
+        carry_clearance=0.05,
+        place_ref="origin",
+        retreat=0.06,
+        release_on_stall=True,
+        place_clearance=0.02,
+        place_tol=0.008,
+        release_tol=0.012,
+        integral=True,
+        still=0.006,
+        damping=0.5,
+        tilt=TILT,
+        wrist=True,
+    )
+    base.update(overrides)
+    return PickPlaceParams(**base)
+
+
+def is_bowl(name: str) -> bool:
+    return "bowl" in name
+
+
+def grasp_for(name: str):
+    if is_bowl(name):
+        return RimGrasp()
+    if "mug" in name:
+        return MugGrasp()
+    return BoxGrasp()
+
+
+def pick_place(obj: str, target: str, **overrides) -> PickPlace:
+    return PickPlace(obj=obj, target=target, params=table_params(**overrides), grasp=grasp_for(obj))
+
+
+def plan_spatial(task: TaskSpec) -> list[Skill]:
+    """libero_spatial: every task is (On akita_black_bowl_1 plate_1), from ten different starts."""
+    return [Settle(), *(pick_place(p[1], p[2]) for p in task.problem.goal if p[0] == "on")]
+
+
+LEVELS = ("top", "middle", "bottom")
+
+
+def drawer_joint(region: str) -> tuple[str, str]:
+    """(fixture, joint) of a cabinet region such as ``wooden_cabinet_1_middle_region`` (LIBERO names the slide
+    joint of each level ``<fixture>_<level>_level``)."""
+    for level in LEVELS:
+        suffix = f"_{level}_region"
+        if region.endswith(suffix):
+            fixture = region[: -len(suffix)]
+            return fixture, f"{fixture}_{level}_level"
+    raise ValueError(f"{region} is not a drawer region")
+
+
+def door_joint(fixture: str) -> str:
+    """LIBERO's microwave calls its door hinge ``<fixture>_microjoint``."""
+    return f"{fixture}_microjoint"
+
+
+def is_drawer_region(name: str) -> bool:
+    return "cabinet" in name and any(name.endswith(f"_{lv}_region") for lv in LEVELS)
+
+
+def skills_for(pred: tuple[str, ...]) -> list[Skill]:
+    """The skills that make one BDDL goal predicate true."""
+    kind = pred[0]
+    if kind == "open" and is_drawer_region(pred[1]):
+        fixture, joint = drawer_joint(pred[1])
+        return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.15)]
+    if kind == "close" and is_drawer_region(pred[1]):
+        _, joint = drawer_joint(pred[1])
+        return [PushDrawer(joint=joint, goal_q=0.002)]
+    if kind == "close":  # a hinged door (the microwave)
+        return [CloseDoor(joint=door_joint(pred[1]))]
+    if kind == "turnon":
+        return [TurnKnob(joint=f"{pred[1]}_button", fixture=pred[1], goal_q=0.75)]
+    if kind == "in" and is_drawer_region(pred[2]):
+        # Open it only ~13 cm: fully open, the drawer's slab hangs over the bowl next to the cabinet and leaves the
+        # 21 cm hand no way down to its rim (measured: ≤ 2 mm of room at q = -0.15, 7-15 mm at -0.13 to -0.12).
+        fixture, joint = drawer_joint(pred[2])
+        obj, region = pred[1], pred[2]
+        place = pick_place(obj, region, release_on_stall=False, place_clearance=0.006)
+        place.relation = "in"
+        place.target_fn = lambda scene: drawer_drop_point(scene, region, joint, obj)
+        return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True), place]
+    if kind == "on" and "plate" in pred[1] and pred[2].endswith("_region"):
+        # a 13.7 cm plate: too wide for the fingers, so it is pushed ("push the plate to the front of the stove")
+        return [Push(obj=pred[1], target=pred[2], max_retries=6)]
+    if kind in ("on", "in"):
+        skill = pick_place(pred[1], pred[2])
+        skill.relation = kind
+        return [skill]
+    raise ValueError(f"no skill for {pred}")
+
+
+def plan_goal(task: TaskSpec) -> list[Skill]:
+    """libero_goal: one scene, ten goals; each predicate maps to a skill."""
+    skills: list[Skill] = [Settle()]
+    for pred in task.problem.goal:
+        skills.extend(skills_for(pred))
+    return skills
+
+
+def plan_10(task: TaskSpec) -> list[Skill]:
+    """libero_10: two or three predicates per task. Turning the stove on comes first (a pot on the burner would
+    sit next to the knob), closing last (the drawer or door must stay open for the object that goes in)."""
+    order = {"turnon": 0, "on": 1, "in": 1, "close": 2}
+    preds = sorted(task.problem.goal, key=lambda p: order.get(p[0], 1))
+    skills: list[Skill] = [Settle()]
+    for pred in preds:
+        skills.extend(skills_for(pred))
+    # Two objects on one site (both moka pots on the burner): side by side along x, not on the same spot.
+    shared = [
+        s for s in skills if isinstance(s, PickPlace) and s.target.endswith("_region") and "basket" not in s.target
+    ]
+    targets = [s.target for s in shared]
+    for s in shared:
+        if targets.count(s.target) > 1:
+            k, n = [t for t in shared if t.target == s.target].index(s), targets.count(s.target)
+            s.params.place_offset = (0.045 * (2 * k - (n - 1)), 0.0)
+    return skills
+
+
+__all__ = ["plan_10", "plan_goal", "plan_spatial", "skills_for"]

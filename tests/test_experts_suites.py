@@ -1,0 +1,85 @@
+"""The libero_spatial / libero_goal / libero_10 scripted experts: one real episode per skill kind, no mocks.
+
+Episodes start from fixed init states (seeded random resets depend on the env's previous layout, see
+`LIBERO_FACTS`-style notes in the experts' docstrings), so each case is reproducible. Each must succeed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vvlaps.eval.runner import run_episode
+from vvlaps.policies.experts import PLANNERS, ScriptedExpert
+from vvlaps.sim import get_task
+
+CASES = [
+    ("libero_spatial", 0, 0),  # bowl rim grasp -> plate
+    ("libero_goal", 0, 0),  # pull a drawer open by its handle
+    ("libero_goal", 7, 0),  # turn the stove knob
+    ("libero_goal", 5, 2),  # push the plate along an L-shaped path
+    ("libero_10", 4, 0),  # two mugs (rim grasp clear of the handle) onto two plates
+]
+
+
+@pytest.mark.parametrize(("suite", "task_id", "init_state"), CASES)
+def test_expert_solves(suite, task_id, init_state):
+    from vvlaps.sim import make_simulator
+
+    sim = make_simulator(suite, task_id)
+    try:
+        expert = ScriptedExpert(sim.task)
+        result = run_episode(sim, expert, init_state)
+        assert result.success, f"{suite} task {task_id} init {init_state}: ended in phase {expert.phase}"
+        assert 0 < result.steps < sim.task.protocol.max_steps
+    finally:
+        sim.close()
+
+
+def test_planners_cover_every_task():
+    for suite in ("libero_spatial", "libero_goal", "libero_10"):
+        assert suite in PLANNERS
+        for task_id in range(10):
+            skills = PLANNERS[suite](get_task(suite, task_id))
+            assert skills and all(callable(s) for s in skills)
+
+
+def test_rim_grasp_retries_after_a_miss():
+    """Pull the bowl away while the fingers close: the grasp check must notice, re-open and try again."""
+    from vvlaps.sim import make_simulator
+
+    sim = make_simulator("libero_spatial", 0)
+    try:
+        expert = ScriptedExpert(sim.task)
+        sim.reset(1)
+        expert.reset()
+        moved = False
+        while not sim.done:
+            obs = sim.observe(cameras=(), privileged=True)
+            chunk = expert.act([obs]).chunks[0]
+            skill = expert.skills[0] if expert.skills else None
+            if skill is not None and getattr(skill, "phase", "") == "close" and not moved:
+                joint = sim.env.objects_dict[skill.obj].joints[-1]
+                qpos = sim.env.sim.data.get_joint_qpos(joint).copy()
+                qpos[1] -= 0.08  # 8 cm sideways: out of the fingers' reach
+                sim.env.sim.data.set_joint_qpos(joint, qpos)
+                sim.env.sim.forward()
+                moved = True
+            sim.step_chunk(chunk)
+        assert moved
+        assert expert.retries >= 1
+        assert sim.success, "after the retry the bowl still ends on the plate"
+    finally:
+        sim.close()
+
+
+def test_expert_is_deterministic():
+    from vvlaps.sim import make_simulator
+
+    sim = make_simulator("libero_goal", 7)
+    try:
+        runs = [run_episode(sim, ScriptedExpert(sim.task), 2) for _ in range(2)]
+        assert runs[0].actions == runs[1].actions
+        assert np.all(np.abs(np.array(runs[0].actions)) <= 1.0)
+    finally:
+        sim.close()
