@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Rebuild the shipped compact-VLA bundles (src/vvlaps/assets/compact_*) from nothing but this repository.
-# On 2 CPU cores: demos ~45 min, training ~70 min (strong) + ~25 min (weak), collection and value heads ~40 min.
+# Measured on 2 CPU cores: demos ~45 min, training ~76 min (strong) + ~17 min (weak), and per bundle: value
+# rollouts ~30 min, the head, library and report ~5 min, the reactive evaluation ~10 min.
 # `make assets` runs it; OUT=... chooses where the intermediate files go (~5 GB of demonstrations).
 set -euo pipefail
 OUT=${OUT:-build/assets}
@@ -8,14 +9,14 @@ SUITE=libero_object
 mkdir -p "$OUT"
 vvlaps demos generate --suite $SUITE --per-task 50 --render fast --seed 0 --out "$OUT/object_fast_50.hdf5"
 vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object" --steps 10000 --seed 0
-# Deliberately weaker, for planning experiments: 3 demonstrations per task, 3000 steps.
-vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object_weak" --steps 3000 \
-  --max-demos-per-task 3 --seed 0
+# Deliberately weaker, for planning experiments: 1 demonstration per task, 1500 steps.
+vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object_weak" --steps 1500 \
+  --max-demos-per-task 1 --seed 0
 for name in libero_object libero_object_weak; do
   ck="$OUT/compact_$name"
   # Value data from the paper's init states 0, 3, 6, 9; held-out rollouts from the other six for the report.
-  vvlaps collect --policy "$ck" --suite $SUITE --init-states 0,3,6,9 --episodes-per-state 10 --out "$OUT/$name.value.h5"
-  vvlaps collect --policy "$ck" --suite $SUITE --init-states 1,2,4,5,7,8 --episodes-per-state 2 \
+  vvlaps collect --policy "$ck" --suite $SUITE --init-states 0,3,6,9 --episodes-per-state 5 --out "$OUT/$name.value.h5"
+  vvlaps collect --policy "$ck" --suite $SUITE --init-states 1,2,4,5,7,8 --episodes-per-state 1 \
     --out "$OUT/$name.heldout.h5"
   vvlaps train-value --data "$OUT/$name.value.h5" --out "$ck/value_head" --policy "$ck"
   vvlaps build-library --rollouts "$OUT/$name.value.h5" --k 2000 --out "$ck/library.npy"

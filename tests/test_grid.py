@@ -279,6 +279,18 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     )
     assert cfg["config_hash"] in md and "not the LIBERO protocol" in md  # provenance flags --max-steps
 
+    from vvlaps.value.report import spread_from_records
+
+    spread = spread_from_records([db])  # value-report --searches reads a grid's store too: V-VLAPS rows only
+    roots = [
+        d["value_spread"]["root"]
+        for r in rows
+        if r["condition"] == "vvlaps"
+        for d in r["decision_stats"]
+        if (d.get("value_spread") or {}).get("root") is not None
+    ]
+    assert roots and spread["root"]["n"] == len(roots) and spread["root"]["max"] == pytest.approx(max(roots))
+
 
 def test_failed_episodes_are_recorded_retried_and_run_by_the_next_invocation(art, tmp_path, capsys):
     db = tmp_path / "fail.sqlite"

@@ -128,6 +128,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     vr.add_argument("--head", required=True, help="value head directory")
     vr.add_argument("--data", required=True, help="the `vvlaps collect` file the head was trained on")
     vr.add_argument("--heldout", help="rollouts from init states the head never saw (for AUROC)")
-    vr.add_argument("--searches", nargs="*", help="planned-episode JSON records (for the value spread)")
+    vr.add_argument(
+        "--searches",
+        nargs="*",
+        help="planned-episode JSON records or a grid .sqlite (value spread)",
+    )
     vr.add_argument("--out", required=True, help="output folder (markdown, PNG, JSON)")
     vr.set_defaults(func=_cmd_value_report)

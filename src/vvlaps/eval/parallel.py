@@ -45,6 +45,24 @@ def parse_ids(text: str, valid: int, what: str) -> list[int]:
     return ids
 
 
+def exit_with_parent(parent: int) -> None:
+    """Worker initializer: a thread that ends this worker once its parent is gone (even SIGKILLed).
+
+    A killed parent cannot tell its pool to stop; without this its workers would finish their episode (minutes)
+    as orphans, competing with the next command for the same cores.
+    """
+    import os
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
+
+
 def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> Iterator[tuple[J, R]]:
     """Yield ``(job, fn(job))`` as jobs finish; ``workers == 1`` runs in this process (easy to debug)."""
     jobs = list(jobs)
@@ -55,7 +73,10 @@ def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> I
             yield job, fn(job)
         return
     ctx = mp.get_context("spawn")  # GL contexts and robosuite globals do not survive a fork
-    with ProcessPoolExecutor(min(workers, len(jobs) or 1), mp_context=ctx) as pool:
+    import os
+
+    n = min(workers, len(jobs) or 1)
+    with ProcessPoolExecutor(n, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         pending: dict[Future, J] = {}
         queue = iter(jobs)
         for job in queue:  # keep at most 2 jobs per worker in flight so results stream in order-ish

@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import socket
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
+from vvlaps.eval.parallel import exit_with_parent
 from vvlaps.grid.plan import EpisodeJob, RunSpec
 
 _SIM: dict[tuple, Any] = {}
@@ -26,20 +25,9 @@ _THREADS_SET = False
 
 
 def init_worker(parent_pid: int, threads: int) -> None:
-    """Process-pool initializer: pin torch threads, and exit when the driver dies.
-
-    A SIGKILLed driver cannot tell its pool to stop; without the watchdog its workers would finish their episode
-    (minutes) as orphans, competing with the resumed grid for the same cores.
-    """
+    """Process-pool initializer: pin torch threads, and exit when the driver dies."""
     set_threads(threads)
-
-    def watch() -> None:
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(3)
-            time.sleep(0.5)
-
-    threading.Thread(target=watch, name="driver-watchdog", daemon=True).start()
+    exit_with_parent(parent_pid)
 
 
 def set_threads(threads: int) -> None:

@@ -60,10 +60,19 @@ def auroc_by_step(pred: np.ndarray, data: ValueData) -> list[dict[str, Any]]:
 
 
 def spread_from_records(paths: list[str | Path]) -> dict[str, Any]:
+    """Root vs deeper value spread from planned-episode JSON records or a grid's results store (.sqlite)."""
     root, deeper = [], []
     for p in paths:
-        rec = json.loads(Path(p).read_text())
-        for r in rec if isinstance(rec, list) else rec.get("episodes", [rec]):
+        if str(p).endswith((".sqlite", ".db")):
+            from vvlaps.grid.store import ResultStore
+
+            store = ResultStore(p)
+            records = [r for r in store.episodes() if r["condition"] == "vvlaps"]
+            store.close()
+        else:
+            rec = json.loads(Path(p).read_text())
+            records = rec if isinstance(rec, list) else rec.get("episodes", [rec])
+        for r in records:
             for d in r.get("decision_stats", []):
                 s = d.get("value_spread") or {}
                 if s.get("root") is not None:
