@@ -14,12 +14,14 @@ vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero
   --max-demos-per-task 1 --seed 0
 for name in libero_object libero_object_weak; do
   ck="$OUT/compact_$name"
+  k=$([ $name = libero_object ] && echo 3 || echo 5)  # episodes per init state (the strong one's fail less)
   # Value data from the paper's init states 0, 3, 6, 9; held-out rollouts from the other six for the report.
-  vvlaps collect --policy "$ck" --suite $SUITE --init-states 0,3,6,9 --episodes-per-state 5 --out "$OUT/$name.value.h5"
+  vvlaps collect --policy "$ck" --suite $SUITE --init-states 0,3,6,9 --episodes-per-state $k --out "$OUT/$name.value.h5"
   vvlaps collect --policy "$ck" --suite $SUITE --init-states 1,2,4,5,7,8 --episodes-per-state 1 \
     --out "$OUT/$name.heldout.h5"
   vvlaps train-value --data "$OUT/$name.value.h5" --out "$ck/value_head" --policy "$ck"
-  vvlaps build-library --rollouts "$OUT/$name.value.h5" --k 2000 --out "$ck/library.npy"
+  # The library: this policy's successful rollouts plus the expert demonstrations (2000 medoids need > 2000 chunks).
+  vvlaps build-library --rollouts "$OUT/$name.value.h5" "$OUT/object_fast_50.hdf5" --k 2000 --out "$ck/library.npy"
   vvlaps value-report --head "$ck/value_head" --data "$OUT/$name.value.h5" --heldout "$OUT/$name.heldout.h5" \
     --out "$OUT/reports/$name"
   vvlaps eval-policy --policy "$ck" --suite $SUITE --init-states 0-9 --out "$OUT/reports/$name/eval.json"

@@ -59,6 +59,8 @@ def test_vlaps_episode_record_and_determinism(assets, tmp_path):
     assert set(d0["time"]) == {"sim", "render", "policy", "value", "tree", "wall"}
     assert ra["config"]["search"]["iterations"] == 20, "the debug preset, recorded with the result"
     assert ra["wall_time_s"] < 8.0 * 1.05 + 1.0, "budget overshoot"
+    # the paper's failure mode: the budget ran out inside the first search, whatever was executed after it
+    assert ra["root_level_timeout"] == (not ra["success"] and d0["timed_out"])
     if ra["timed_out"] == rb["timed_out"] and ra["steps"] == rb["steps"]:
         assert ra["actions"] == rb["actions"], "same seed, --workers 1: the same actions"
 

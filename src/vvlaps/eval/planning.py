@@ -96,6 +96,7 @@ def run_planned_episode(
         condition=condition,
         budget_s=budget_s,
         timed_out=timed_out,
-        root_level_timeout=bool(not sim.success and executed == 0 and timed_out),
+        # The paper's main failure: the budget ran out inside the first search (it never got past the root).
+        root_level_timeout=bool(not sim.success and timed_out and (not decisions or decisions[0]["timed_out"])),
         decision_stats=decisions,
     )

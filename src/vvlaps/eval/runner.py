@@ -28,7 +28,7 @@ class EpisodeResult:
     condition: str = "vla"  # vla | vlaps | vvlaps
     budget_s: float | None = None
     timed_out: bool = False  # the wall budget ran out before the episode ended
-    root_level_timeout: bool = False  # failed, and the whole budget went by before any chunk was executed
+    root_level_timeout: bool = False  # failed, and the budget ran out inside the first search
     decision_stats: list[dict[str, Any]] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
     config_hash: str = ""

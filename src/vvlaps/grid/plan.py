@@ -97,9 +97,14 @@ def fingerprint(path: str | Path) -> str:
 
 
 def _ignored(f: Path, root: Path) -> bool:
-    # Hidden temp files of atomic writes and the library / value head beside a checkpoint (fingerprinted apart).
+    # Hidden temp files of atomic writes, the library / value head beside a checkpoint (fingerprinted apart), and
+    # documentation (a model card edit must not make a grid rerun every episode).
     rel = f.relative_to(root).parts
-    return any(part.startswith(".") for part in rel) or rel[0] in ("library.npy", "value_head")
+    return (
+        any(part.startswith(".") for part in rel)
+        or rel[0] in ("library.npy", "library.json", "value_head")
+        or f.suffix == ".md"
+    )
 
 
 def _policy_fingerprint(spec: str, policy: Any) -> str:

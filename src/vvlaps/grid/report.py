@@ -127,8 +127,8 @@ def failure_section(rows: list[dict[str, Any]]) -> Section:
         table.rows.append(row("all suites", col, crs))
         table.total_rows = (*table.total_rows, len(table.rows) - 1)
     return Section("Failure modes", anchor="failures").add(
-        "A root-level timeout is a failed episode whose whole budget went by before any chunk was executed (the "
-        "search never left the root: the paper's main failure mode). Fraction = root-level timeouts / failures.",
+        "A root-level timeout is a failed episode whose budget ran out inside its first search (the search never "
+        "left the root: the paper's main failure mode). Fraction = root-level timeouts / failures.",
         table,
     )
 
