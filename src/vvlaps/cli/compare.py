@@ -109,7 +109,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             "yes" if r["timed_out"] else "no",
             spread if r["condition"] == "vvlaps" else "-",
         )
-    Console().print(t)
+    console = Console()
+    # Piped (make demo, CI logs) rich assumes 80 columns and truncates every header; this table needs ~130.
+    (console if console.is_terminal else Console(width=132)).print(t)
     if args.out:
         write_json(
             args.out,
