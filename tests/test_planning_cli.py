@@ -77,3 +77,36 @@ def test_vvlaps_and_its_errors(assets, tmp_path):
     assert_one_line_error(_run(assets, out, "--planner", "vlaps", "--preset", "papr"), "did you mean 'paper'")
     assert_one_line_error(vvlaps("run", "--planner", "vvlaps", "--budget", "5"), "has no readout")
     assert_one_line_error(vvlaps("run", "--policy", f"compact:{assets}", "--planner", "vlaps"), "positive --budget")
+
+
+def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
+    out, video = tmp_path / "cmp.json", tmp_path / "v.mp4"
+    proc = vvlaps(
+        "compare",
+        "--policy",
+        f"compact:{assets}",
+        "--task",
+        "0",
+        "--init-state",
+        "1",
+        "--budget",
+        "4",
+        "--preset",
+        "debug",
+        "--search",
+        "iterations=3",
+        "--video",
+        str(video),
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    rec = json.loads(out.read_text())
+    assert [r["condition"] for r in rec["summary"]] == ["vla", "vlaps", "vvlaps"]
+    assert [e["condition"] for e in rec["episodes"]][1:] == ["vlaps", "vvlaps"]
+    assert all(r["iterations"] > 0 for r in rec["summary"][1:]) and rec["summary"][0]["iterations"] == 0
+    for r in rec["summary"][1:]:
+        assert r["wall_s"] < 4.0 * 1.05 + 1.0, "budget overshoot"
+    table = proc.stdout
+    assert all(f"│ {c} " in table for c in ("vla", "vlaps", "vvlaps")) and "Q_θ" in table and "iterations" in table
+    assert video.is_file() and video.stat().st_size > 1000, "the V-VLAPS episode's video"
