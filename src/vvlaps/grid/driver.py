@@ -103,7 +103,7 @@ def run_grid(
                         last = str(payload).strip().splitlines()[-1] if payload else "?"
                         if kind == "failed":
                             outcome.failed += 1
-                            store.add_error(job.key, plan.config_hash, _job_json(job), str(payload), run_id)
+                            store.add_error(job.key, plan.config_hash, job.identity(), str(payload), run_id)
                         view.failed(job, final=kind == "failed")
                         view.note(f"[grid {cfg.name}] {kind}: {job.label()}: {last}")
                     else:
@@ -120,18 +120,6 @@ def run_grid(
             store.finish_run(run_id, outcome.status)
             outcome.wall_s = time.monotonic() - t0
     return outcome
-
-
-def _job_json(job: EpisodeJob) -> dict[str, Any]:
-    return {
-        "condition": job.condition,
-        "suite": job.suite,
-        "task_id": job.task_id,
-        "init_state": job.init_state,
-        "budget_s": job.budget_s,
-        "seed": job.seed,
-        "settings_hash": job.settings_hash,
-    }
 
 
 def grid_status(db: str | Path, config_hash: str | None = None, stale_s: float = 60.0):

@@ -65,6 +65,18 @@ class EpisodeJob:
         """The report's cell: (suite, condition, budget)."""
         return (self.suite, self.condition, self.budget_s)
 
+    def identity(self) -> dict[str, Any]:
+        """The fields that name this episode in the store (its rows and its error records)."""
+        return {
+            "condition": self.condition,
+            "suite": self.suite,
+            "task_id": self.task_id,
+            "init_state": self.init_state,
+            "budget_s": self.budget_s,
+            "seed": self.seed,
+            "settings_hash": self.settings_hash,
+        }
+
     def label(self) -> str:
         b = "" if self.budget_s is None else f" {self.budget_s:g}s"
         return f"{self.condition}{b} {self.suite}/{self.task_id} init {self.init_state} seed {self.seed}"

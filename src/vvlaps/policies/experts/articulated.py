@@ -196,12 +196,9 @@ class PushDrawer(Phased):
         if (q - self.goal_q) * self.direction >= 0 and self.phase not in ("retreat", "done"):
             self.go("retreat")
         if self.phase == "reach":
-            above = start + np.array([0.0, 0.0, self.approach_height])
-            if xy_dist(eef, above) < 0.015:
-                self.go("lower")
-            else:
-                z = max(eef[2], above[2]) if xy_dist(eef, above) > 0.05 else above[2]
-                return self.move(scene, [above[0], above[1], z], CLOSE, mat, fine=False)
+            chunk = self.hover_over(scene, start + np.array([0.0, 0.0, self.approach_height]), mat)
+            if chunk is not None:
+                return chunk
         if self.phase == "lower":
             if abs(eef[2] - start[2]) < 0.01 and xy_dist(eef, start) < 0.012:
                 self.go("push")

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vvlaps.policies.experts.motion import OPEN, Integrator, Servo
+from vvlaps.policies.experts.motion import CLOSE, OPEN, Integrator, Servo, xy_dist
 from vvlaps.sim.types import Scene
 
 
@@ -57,6 +57,15 @@ class Phased:
     def move(self, scene: Scene, pos, gripper: float, mat: np.ndarray, speed: float = 1.0, fine: bool = True):
         target = self.integrator.target(scene.eef_pos, pos, integrate=fine)
         return self.servo.action(scene, target, gripper, mat, speed=speed)
+
+    def hover_over(self, scene: Scene, above: np.ndarray, mat: np.ndarray) -> np.ndarray | None:
+        """Fly (closed hand, never below the current height until near) to ``above``; there: phase ``lower``."""
+        eef = scene.eef_pos
+        if xy_dist(eef, above) < 0.015:
+            self.go("lower")
+            return None
+        z = max(eef[2], above[2]) if xy_dist(eef, above) > 0.05 else above[2]
+        return self.move(scene, [above[0], above[1], z], CLOSE, mat, fine=False)
 
     def tick(self) -> None:
         self.chunks_in_phase += 1

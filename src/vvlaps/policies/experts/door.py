@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
-from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, xy_dist, yawed
+from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
 
 
@@ -52,12 +52,9 @@ class CloseDoor(Phased):
         if (q - self.goal_q) * self.direction >= 0 and self.phase not in ("retreat", "done"):
             self.go("retreat")
         if self.phase in ("reach", "back_off"):
-            above = point + np.array([0.0, 0.0, 0.1])
-            if xy_dist(eef, above) < 0.015:
-                self.go("lower")
-            else:
-                z = max(eef[2], above[2]) if xy_dist(eef, above) > 0.05 else above[2]
-                return self.move(scene, [above[0], above[1], z], CLOSE, mat, fine=False)
+            chunk = self.hover_over(scene, point + np.array([0.0, 0.0, 0.1]), mat)
+            if chunk is not None:
+                return chunk
         if self.phase == "lower":
             if abs(eef[2] - point[2]) < 0.012:
                 self.go("push")
