@@ -69,3 +69,27 @@ def test_experts_eval_table_and_json(tmp_path):
     assert "2/2" in proc.stdout
     rec = json.loads(out.read_text())
     assert rec["success_rate"] == 1.0 and rec["tasks"][0]["episodes"] == 2 and not rec["random_reset"]
+
+
+def test_eval_policy_on_random_resets_for_validation(tmp_path):
+    out = tmp_path / "val.json"
+    proc = vvlaps(
+        "eval-policy",
+        "--policy",
+        "expert",
+        "--tasks",
+        "3",
+        "--random-resets",
+        "2",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "random resets" in proc.stdout and "2/2" in proc.stdout
+    rec = json.loads(out.read_text())
+    seeds = rec["tasks"][0]["per_reset_seed"]
+    assert sorted(map(int, seeds)) == [10**8 + 3000, 10**8 + 3001] and all(seeds.values())
+    both = vvlaps("eval-policy", "--policy", "expert", "--init-states", "0", "--random-resets", "1")
+    assert both.returncode == 2 and "not allowed with" in both.stderr

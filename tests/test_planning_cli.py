@@ -48,7 +48,8 @@ def _run(vla, out, *extra):
 def test_vlaps_episode_record_and_determinism(assets, tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     for out in (a, b):
-        proc = _run(assets, out, "--planner", "vlaps")
+        # 2 iterations (~2 s) fit in the 8 s budget: the first search ends by its iteration count, not the clock
+        proc = _run(assets, out, "--planner", "vlaps", "--search", "iterations=2")
         assert proc.returncode == 0, proc.stderr
         assert "vlaps:" in proc.stdout and "iterations" in proc.stdout
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
@@ -57,12 +58,25 @@ def test_vlaps_episode_record_and_determinism(assets, tmp_path):
     for key in ("iterations", "nodes", "max_depth", "sim_steps", "time", "root_children", "timed_out"):
         assert key in d0
     assert set(d0["time"]) == {"sim", "render", "policy", "value", "tree", "wall"}
-    assert ra["config"]["search"]["iterations"] == 20, "the debug preset, recorded with the result"
+    assert ra["config"]["search"]["iterations"] == 2, "the resolved search config, recorded with the result"
+    assert ra["config"]["search"]["rollout_steps"] == 60, "the debug preset under the override"
     assert ra["wall_time_s"] < 8.0 * 1.05 + 1.0, "budget overshoot"
     # the paper's failure mode: the budget ran out inside the first search, whatever was executed after it
     assert ra["root_level_timeout"] == (not ra["success"] and d0["timed_out"])
-    if ra["timed_out"] == rb["timed_out"] and ra["steps"] == rb["steps"]:
-        assert ra["actions"] == rb["actions"], "same seed, --workers 1: the same actions"
+    # Searches that end by their iteration count are a function of the seed; one cut by the clock is not.
+    n = min(_determined_steps(ra), _determined_steps(rb))
+    assert n > 0, "the first search should finish its 2 iterations inside the budget"
+    assert ra["actions"][:n] == rb["actions"][:n], "same seed, --workers 1: the same actions"
+
+
+def _determined_steps(rec: dict) -> int:
+    """Executed steps before the first decision whose search the wall-clock budget cut short."""
+    n = 0
+    for d in rec["decision_stats"]:
+        if d["timed_out"]:
+            break
+        n += d["executed_steps"]
+    return n
 
 
 def test_vvlaps_and_its_errors(assets, tmp_path):

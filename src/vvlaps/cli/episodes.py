@@ -208,12 +208,22 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
         parse_ids(args.tasks, num_tasks(args.suite), "task id") if args.tasks else list(range(num_tasks(args.suite)))
     )
     first = get_task(args.suite, tasks[0])
-    inits = parse_ids(args.init_states, first.num_init_states, "init-state id")
     policy = make_policy(spec, first)
     render = args.render or default_render_mode(policy)
-    jobs = [PolicyJob(args.suite, t, i, spec, render, args.seed) for t in tasks for i in inits]
+    if args.random_resets:
+        # Seeds disjoint from the demonstrations' (attempt_seed(base, t, k) < 10^8 for demo --seed 0–9).
+        jobs = [
+            PolicyJob(args.suite, t, -1, spec, render, args.seed, reset_seed=args.reset_seed + t * 1000 + k)
+            for t in tasks
+            for k in range(args.random_resets)
+        ]
+        starts = f"{args.random_resets} random resets per task (seeds from {args.reset_seed})"
+    else:
+        inits = parse_ids(args.init_states or "0-9", first.num_init_states, "init-state id")
+        jobs = [PolicyJob(args.suite, t, i, spec, render, args.seed) for t in tasks for i in inits]
+        starts = f"init states {args.init_states or '0-9'}"
     results = evaluate_policy(jobs, args.workers)
-    table = Table(title=f"{policy.name} on {args.suite}, init states {args.init_states} ({render} render)")
+    table = Table(title=f"{policy.name} on {args.suite}, {starts} ({render} render)")
     for col in ("task", "instruction", "success", "rate", "mean steps"):
         table.add_column(col, justify="left" if col == "instruction" else "right")
     rows, total = [], 0
@@ -234,7 +244,9 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
                 "instruction": outs[0].instruction,
                 "successes": k,
                 "episodes": len(outs),
-                "per_init_state": {r.init_state: r.success for r in outs},
+                ("per_reset_seed" if args.random_resets else "per_init_state"): {
+                    (r.init_state if r.reset_seed is None else r.reset_seed): r.success for r in outs
+                },
             }
         )
     table.add_section()
@@ -247,6 +259,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
                 "policy": policy.name,
                 "spec": spec,
                 "suite": args.suite,
+                "starts": starts,
                 "render": render,
                 "success_rate": total / len(jobs),
                 "tasks": rows,
@@ -312,7 +325,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     ep.add_argument("--policy", required=True, help="a checkpoint directory or a policy spec (compact:DIR, expert)")
     ep.add_argument("--suite", default="libero_object")
     ep.add_argument("--tasks", help="task ids (default: all)")
-    ep.add_argument("--init-states", default="0-9")
+    starts = ep.add_mutually_exclusive_group()
+    starts.add_argument("--init-states", help="fixed init states, e.g. 0-9 (the default): the evaluation")
+    starts.add_argument(
+        "--random-resets", type=int, metavar="N", help="N seeded random resets per task instead: validation"
+    )
+    ep.add_argument("--reset-seed", type=int, default=10**8, help="seed of the first random reset (task t: +1000·t)")
     ep.add_argument("--render", choices=["exact", "fast"], help="default: the policy's training render mode")
     ep.add_argument("--seed", type=int, default=0)
     ep.add_argument("--workers", type=int, default=2)

@@ -56,8 +56,9 @@ def run_planned_episode(
                     break
                 obs = sim.observe(policy.cameras)  # continue reactively
                 chunk = policy.act([obs], sim.task.instruction).chunks[0]
-                actions.extend(chunk.tolist())
-                executed += execute(sim, chunk, video)
+                steps = execute(sim, chunk, video)
+                actions.extend(chunk[:steps].tolist())  # only what was executed, as for a plan
+                executed += steps
                 continue
             root = sim.snapshot()
             obs = sim.observe(policy.cameras)

@@ -1,4 +1,8 @@
-"""Reactive evaluation of a policy on the fixed init states under the protocol (`vvlaps eval-policy`)."""
+"""Reactive evaluation of a policy under the protocol (`vvlaps eval-policy`).
+
+On the fixed init states (the evaluation), or on seeded random resets (validation: choose checkpoints and
+training settings there, never on the evaluation episodes).
+"""
 
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ class PolicyJob:
     policy: str  # a registry spec, e.g. "compact:DIR"
     render: str
     seed: int = 0
+    reset_seed: int | None = None  # a seeded random reset instead of the init state (init_state is then -1)
 
 
 def worker_policy(spec: str, task):
@@ -36,7 +41,7 @@ def run_policy_job(job: PolicyJob):
 
     sim = worker_simulator(job.suite, job.task_id, job.render)
     policy = worker_policy(job.policy, sim.task)
-    res = run_episode(sim, policy, job.init_state, seed=job.seed)
+    res = run_episode(sim, policy, job.init_state, seed=job.seed, reset_seed=job.reset_seed)
     res.actions = []  # keep results small; `vvlaps run --out` records actions
     return res
 

@@ -29,6 +29,7 @@ class EpisodeResult:
     budget_s: float | None = None
     timed_out: bool = False  # the wall budget ran out before the episode ended
     root_level_timeout: bool = False  # failed, and the budget ran out inside the first search
+    reset_seed: int | None = None  # set when the episode started from a seeded random reset (init_state is -1)
     decision_stats: list[dict[str, Any]] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
     config_hash: str = ""
@@ -94,14 +95,20 @@ def run_episode(
     seed: int = 0,
     video: VideoRecorder | None = None,
     config: dict[str, Any] | None = None,
+    reset_seed: int | None = None,
 ) -> EpisodeResult:
     """Reset to the fixed init state (wait steps included), then let ``policy`` act until success or the limit.
 
+    ``reset_seed`` starts from a seeded random reset instead (``init_state`` must then be -1): held-out
+    validation episodes that are neither training demonstrations nor the evaluation's fixed init states.
     With ``video`` each action is stepped singly so that every control step gives a frame; the physics is the
     same as stepping the chunk at once.
     """
     t0 = time.perf_counter()
-    sim.reset(init_state)
+    if reset_seed is None:
+        sim.reset(init_state)
+    else:
+        sim.reset_random(reset_seed)
     if hasattr(policy, "reset"):
         policy.reset(seed)
     if video is not None:
@@ -113,4 +120,4 @@ def run_episode(
         decisions += 1
         steps = execute(sim, chunk, video)
         actions.extend(chunk[:steps].tolist())
-    return EpisodeResult.of(sim, policy, init_state, seed, t0, decisions, actions, config)
+    return EpisodeResult.of(sim, policy, init_state, seed, t0, decisions, actions, config, reset_seed=reset_seed)
