@@ -4,8 +4,8 @@
 
 Same task, policy, library and seed for every mode; each search is time-limited (``--seconds``), with
 termination on success switched off so that every mode searches for the whole window:
-  (a) reference: what the public VLAPS code does — one env, both cameras rendered at every control step (in
-      LIBERO's default `exact` look), no caches;
+  (a) reference: what the public VLAPS code does — one env stepped by robosuite's own env.step, both cameras
+      rendered at every control step (in LIBERO's default `exact` look), no caches;
   (a') reference with our render mode, to separate rendering from the rest;
   (b) ours, 1 worker (in-process); (c) ours, 2 worker processes.
 "Steps/s" counts control steps the workers simulated; "effective" adds the steps answered from the exact

@@ -104,14 +104,22 @@ def micro(suite: str, task: int) -> dict[str, float]:
         sim.restore(root)
     restore_us = (time.perf_counter() - t0) / n * 1e6
     chunks = _chunks(50, seed=1)
-    steps = 0
-    t0 = time.perf_counter()
-    for c in chunks:
-        sim.restore(root)
-        steps += sim.step_chunk(c).steps
-    step_ms = (time.perf_counter() - t0 - len(chunks) * restore_us * 1e-6) / steps * 1e3
+    step_ms = {}
+    for split in (False, True):  # robosuite's env.step, then ours (one forward pass per substep)
+        sim.split_step = split
+        steps = 0
+        t0 = time.perf_counter()
+        for c in chunks:
+            sim.restore(root)
+            steps += sim.step_chunk(c).steps
+        step_ms[split] = (time.perf_counter() - t0 - len(chunks) * restore_us * 1e-6) / steps * 1e3
     sim.close()
-    return {"snapshot_us": snap_us, "restore_us": restore_us, "physics_step_ms": step_ms}
+    return {
+        "snapshot_us": snap_us,
+        "restore_us": restore_us,
+        "physics_step_ms": step_ms[True],
+        "physics_step_ms_robosuite_env_step": step_ms[False],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -144,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     t.add_column("value", justify="right")
     t.add_row("snapshot", f"{m['snapshot_us']:.1f} µs")
     t.add_row("restore", f"{m['restore_us']:.1f} µs")
-    t.add_row("physics-only control step", f"{m['physics_step_ms']:.2f} ms")
+    t.add_row("physics-only control step (ours)", f"{m['physics_step_ms']:.2f} ms")
+    t.add_row("physics-only control step (robosuite env.step)", f"{m['physics_step_ms_robosuite_env_step']:.2f} ms")
     t.add_section()
     for k, v in rates.items():
         t.add_row(f"chunks/s {k} (restore + 4 steps + 2 cams)", f"{v:.1f}")

@@ -58,6 +58,12 @@ def test_bit_exact_replay(suite):
         assert_same(replay(sim, root, chunks), reference)
         assert_same(replay(sim, mid, chunks[3:]), reference[3:])
 
+        # Our one-forward-pass stepping (vvlaps.sim.stepping) against robosuite's own env.step.
+        assert sim.split_step
+        sim.split_step = False
+        assert_same(replay(sim, root, chunks), reference)
+        sim.split_step = True
+
         # A pickled snapshot, restored in a second process with its own, differently reset env.
         restored = pickle.loads(pickle.dumps(root))
         assert restored == root and restored.digest() == root.digest()
@@ -94,3 +100,26 @@ def test_state_only_replay_diverges(object_sim):
     sim.env.sim.forward()
     got = [sim.step_chunk(c) and sim.snapshot() for c in chunks[3:]]
     assert not all(g == e.state for g, e in zip(got, expected, strict=True))
+
+
+def test_split_stepping_equals_env_step_through_a_grasp(object_sim):
+    """A whole expert episode (approach, contacts, grasp, lift, place): the same actions and states both ways."""
+    from vvlaps.policies.experts import ScriptedExpert
+
+    def episode(split: bool):
+        sim = object_sim
+        sim.split_step = split
+        expert = ScriptedExpert(sim.task, seed=0)
+        sim.reset(0)
+        states = []
+        while not sim.done:
+            obs = sim.observe(cameras=(), privileged=True)
+            sim.step_chunk(expert.act([obs]).chunks[0])
+            states.append(sim.snapshot())
+        sim.split_step = True
+        return states, sim.success
+
+    split, ok = episode(True)
+    robosuite, ok2 = episode(False)
+    assert ok and ok2, "the expert solves task 0 from init state 0"
+    assert split == robosuite

@@ -50,6 +50,8 @@ def serve(sim, req: StepRequest) -> StepReply:
     sim.restore(req.state)
     render_s = 0.0
     if req.render_every_step:
+        # The reference mode is a stock robosuite env: its own env.step (three forward passes per substep).
+        split, sim.split_step = sim.split_step, False
         steps, res = 0, None
         for a in req.chunk:
             res = sim.step_chunk(a[None])
@@ -60,6 +62,7 @@ def serve(sim, req: StepRequest) -> StepReply:
             render_s += time.perf_counter() - r0
             if res.done:
                 break
+        sim.split_step = split
         success, done = res.success, res.done
     else:
         res = sim.step_chunk(req.chunk)

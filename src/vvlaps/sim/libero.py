@@ -12,7 +12,6 @@ disabled while stepping: `observe()` reads proprio from the env's own sensor fun
 from __future__ import annotations
 
 import atexit
-import contextlib
 import weakref
 from collections.abc import Sequence
 
@@ -22,6 +21,7 @@ from vvlaps.errors import ConfigError, EpisodeFinishedError, StateMismatchError
 from vvlaps.sim import gl
 from vvlaps.sim.fast_render import FastRenderConfig, apply_fast_render
 from vvlaps.sim.state import SimState
+from vvlaps.sim.stepping import step_control, supports_split_step
 from vvlaps.sim.suites import TaskSpec
 from vvlaps.sim.types import DEFAULT_CAMERAS, CameraSpec, Observation, RenderMode, Scene, StepResult
 
@@ -54,6 +54,8 @@ class LiberoSimulator:
         render: ``"exact"`` (LIBERO's look) or ``"fast"`` (no MSAA, simplified visual meshes).
         layout_seed: seeds robosuite's placement samplers on `reset`; fixes the fixture layout (fixed init states
             only set qpos/qvel, and LIBERO moves fixtures such as cabinets by ±1 cm at reset).
+        split_step: step with one MuJoCo forward pass per substep (`vvlaps.sim.stepping`, bit-identical and
+            ~1.5x faster); ``False`` calls robosuite's own ``env.step``.
     """
 
     def __init__(
@@ -62,6 +64,7 @@ class LiberoSimulator:
         render: RenderMode = "exact",
         layout_seed: int = 0,
         fast_render: FastRenderConfig | None = None,
+        split_step: bool = True,
     ) -> None:
         if render not in ("exact", "fast"):
             raise ConfigError(f"unknown render mode '{render}'", "use --render exact or --render fast")
@@ -69,6 +72,7 @@ class LiberoSimulator:
         self.render_mode: RenderMode = render
         self.layout_seed = layout_seed
         self._fast_cfg = fast_render or FastRenderConfig()
+        self.split_step = split_step
         self._wrapper = None  # libero ControlEnv, built on first use
         self._render_ctx = None
         self._success = False
@@ -113,8 +117,10 @@ class LiberoSimulator:
     def __del__(self) -> None:
         # Free the GL context while the EGL display is still up: robosuite's own __del__ runs at interpreter
         # shutdown, after the display is terminated, and prints errors.
-        with contextlib.suppress(Exception):
+        try:  # noqa: SIM105 (contextlib may already be gone at interpreter shutdown)
             self.close()
+        except Exception:
+            pass
 
     # ------------------------------------------------------------------ episodes
     def reset(self, init_state_id: int) -> SimState:
@@ -239,9 +245,10 @@ class LiberoSimulator:
                 f"cannot step {self.task.key}: the episode already {why}", "reset or restore a state first"
             )
         env, steps, reward = self.env, 0, 0.0
+        split = self.split_step and supports_split_step(env)
         limit = self.task.protocol.max_steps - self.episode_steps
         for a in actions[:limit]:
-            _, reward, _, _ = env.step(a)
+            reward = step_control(env, a) if split else env.step(a)[1]
             steps += 1
             if reward > 0:  # LIBERO's reward is 1.0 exactly when `_check_success()` holds
                 self._success = True
