@@ -46,6 +46,18 @@ def _register_atexit() -> None:
         _ATEXIT_REGISTERED = True
 
 
+def _fixture_home(env) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(body id, pos, quat) of each fixture's root body as the compiled XML has it (MJCF defaults when unset)."""
+    home = []
+    for obj in env.fixtures_dict.values():
+        el = env.model.worldbody.find(f".//body[@name='{obj.root_body}']")
+        attrs = {} if el is None else el.attrib
+        pos = np.array(attrs.get("pos", "0 0 0").split(), dtype=np.float64)
+        quat = np.array(attrs.get("quat", "1 0 0 0").split(), dtype=np.float64)
+        home.append((env.sim.model.body_name2id(obj.root_body), pos, quat))
+    return home
+
+
 class LiberoSimulator:
     """One LIBERO task in one process. Not thread-safe; create one per worker.
 
@@ -71,6 +83,7 @@ class LiberoSimulator:
         self._fast_cfg = fast_render or FastRenderConfig()
         self._wrapper = None  # libero ControlEnv, built on first use
         self._render_ctx = None
+        self._fixture_home: list[tuple[int, np.ndarray, np.ndarray]] = []  # set by _build
         self._success = False
         _LIVE.add(self)
 
@@ -95,6 +108,7 @@ class LiberoSimulator:
         )
         for obs in wrapper.env._observables.values():
             obs.set_enabled(False)
+        self._fixture_home = _fixture_home(wrapper.env)
         return wrapper
 
     def close(self) -> None:
@@ -140,6 +154,15 @@ class LiberoSimulator:
     def _reset_env(self, seed: int) -> None:
         env = self.env
         rng_state = np.random.get_state()  # robosuite's samplers draw from the global RNG: seed it, then put it back
+        # LIBERO places an object on a fixture's region at fixture pose + R(fixture) @ site_xpos, where site_xpos
+        # is read from the sim before the fixtures move: after a hard reset (a fresh model, fixtures at their XML
+        # pose, the origin) that is the site's offset in the fixture frame. A soft reset still has last episode's
+        # fixture poses there, so the offset counted the fixture's position twice and depended on the previous
+        # episode (measured: libero_spatial's "bowl on the stove" fell to the floor on every seed, and one seed
+        # gave different scenes in different processes). Put the fixtures home first, as a hard reset has them.
+        model = env.sim.model
+        for body, pos, quat in self._fixture_home:
+            model.body_pos[body], model.body_quat[body] = pos, quat
         try:
             np.random.seed(seed)
             self._wrapper.reset()
