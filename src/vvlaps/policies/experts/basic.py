@@ -14,9 +14,10 @@ from vvlaps.sim.types import Scene
 class Settle:
     """Hold still with the gripper open until nothing moves.
 
-    LIBERO's random resets drop objects that rest on other objects from up to ~35 cm (its site sampler adds the
-    fixture position twice), and 10 wait steps do not let them land: a plan made at the first chunk would aim
-    at a falling bowl. Objects count as settled when none moved more than ``tol`` over the last chunk.
+    LIBERO's random resets can drop objects onto what they rest on (before `LiberoSimulator` put fixtures back
+    home on a soft reset, from up to ~35 cm: the site sampler counted the fixture position twice), and 10 wait
+    steps need not let them land: a plan made at the first chunk would aim at a falling bowl. Objects count as
+    settled when none moved more than ``tol`` over the last chunk.
     """
 
     tol: float = 0.001

@@ -45,4 +45,59 @@ def obstacle_top(scene: Scene, start_xy, goal_xy, radius: float, exclude: set[st
     return top
 
 
-__all__ = ["eef_yaw", "obstacle_top", "site_half_extents"]
+def slide_out(scene: Scene, obj: str) -> np.ndarray | None:
+    """Where to move the hand holding ``obj``, at its height + 2 cm, so that nothing is above the object (an open
+    drawer over a bowl next to the cabinet, a cabinet top over a bowl in its drawer); None if nothing is."""
+    lo, hi = scene.aabbs[obj]
+    radius = 0.5 * float(np.max(hi[:2] - lo[:2]))
+    eef = scene.eef_pos
+
+    def blockers(shift: np.ndarray) -> list[np.ndarray]:
+        center = (lo[:2] + hi[:2]) / 2.0 + shift
+        found = []
+        for name, boxes in scene.geom_boxes.items():
+            if name == obj or not len(boxes):
+                continue
+            ext = np.einsum("nij,nj->ni", np.abs(boxes.rot), boxes.half)
+            above = boxes.center[:, 2] - ext[:, 2] > hi[2] + 0.002
+            gap = np.maximum(np.abs(boxes.center[:, :2] - center) - ext[:, :2], 0.0)
+            found += list(boxes.center[above & (np.linalg.norm(gap, axis=1) < radius + 0.01), :2])
+        return found
+
+    def wall_gaps(shift: np.ndarray) -> np.ndarray:
+        # horizontal distance from the shifted object's centre to every oriented box at its own level
+        center = (lo[:2] + hi[:2]) / 2.0 + shift
+        gaps = []
+        for name, boxes in scene.geom_boxes.items():
+            if name == obj or not len(boxes):
+                continue
+            zext = np.einsum("nj,nj->n", np.abs(boxes.rot[:, 2, :]), boxes.half)
+            level = (boxes.center[:, 2] + zext > lo[2] + 0.01) & (boxes.center[:, 2] - zext < hi[2])
+            q = np.concatenate([np.repeat(center[None], len(boxes), 0), boxes.center[:, 2:]], axis=1)
+            local = np.einsum("nji,nj->ni", boxes.rot, q - boxes.center)
+            dist = np.linalg.norm(np.maximum(np.abs(local) - boxes.half, 0.0), axis=1)
+            gaps.append(np.where(level, dist, np.inf))
+        return np.concatenate(gaps) if gaps else np.zeros(0)
+
+    over = blockers(np.zeros(2))
+    if not over:
+        return None
+    # A slide must not drag the object into a wall beside it (a drawer's side: the rim pinch lets go).
+    here = wall_gaps(np.zeros(2))
+
+    def into_wall(shift: np.ndarray) -> bool:
+        there = wall_gaps(shift)
+        return bool(np.any((there < radius + 0.01) & (there < here - 0.005)))
+
+    away = (lo[:2] + hi[:2]) / 2.0 - np.mean(over, axis=0)
+    away /= np.linalg.norm(away) + 1e-9
+    for dist in (0.03, 0.05, 0.07, 0.09):
+        shifts = [dist * np.array([np.cos(a), np.sin(a)]) for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)]
+        free = [sh for sh in shifts if not blockers(sh) and not into_wall(sh)]
+        if free:
+            shift = max(free, key=lambda sh: float(sh @ away))  # straight out from under, not sideways
+            return np.array([eef[0] + shift[0], eef[1] + shift[1], eef[2] + 0.02])
+    return None
+
+
+__all__ = ["eef_yaw", "obstacle_top", "site_half_extents", "slide_out"]

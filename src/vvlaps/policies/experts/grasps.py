@@ -43,19 +43,23 @@ def closing_yaw(direction: np.ndarray) -> float:
     return wrap_yaw(float(np.arctan2(direction[1], direction[0])) - np.pi / 2)
 
 
-def _gripper_points(closed: bool = False) -> np.ndarray:
+def _gripper_points(closed: bool = False, half: bool = False) -> np.ndarray:
     """Sample points of the Panda gripper in its own frame (x: closing direction, y: across, z: up from the
     grip site), from its collision geoms (measured): the hand spans ±0.105 m along the closing direction and
     0.024-0.126 m above the grip site; the open fingers 0.032-0.068 m out and -0.013-0.049 m up, the closed
-    ones meet on the centre line."""
+    ones meet on the centre line. ``half``: the fingers half closed (`HALF_OPEN`), 2 cm further in."""
     hand = [(a, b, c) for a in np.linspace(-0.1, 0.1, 9) for b in (-0.03, 0.0, 0.03) for c in (0.03, 0.08, 0.125)]
-    out = (0.01,) if closed else (0.036, 0.064)
+    out = (0.01,) if closed else (0.016, 0.044) if half else (0.036, 0.064)
     fingers = [(s * a, b, c) for s in (-1, 1) for a in out for b in (-0.01, 0.01) for c in (-0.01, 0.02, 0.045)]
     return np.array(hand + fingers, dtype=np.float64)
 
 
 GRIPPER_POINTS = _gripper_points()
 CLOSED_POINTS = _gripper_points(closed=True)
+HALF_POINTS = _gripper_points(half=True)
+# Gripper closure (`Scene.gripper_closure`) that leaves the pads ~4 cm apart: the Panda's command moves 0.5 a chunk,
+# so one closing chunk from open reaches it exactly, and a zero command holds it.
+HALF_OPEN = 0.5
 
 
 def gripper_clearance(
@@ -66,12 +70,14 @@ def gripper_clearance(
     rise: float = 0.08,
     steps: int = 3,
     closed: bool = False,
+    half: bool = False,
 ) -> float:
     """Smallest distance from the open gripper (grip-site frame ``mat``: x closes, z points out of the
     fingertips), at the grasp pose and on the way down to it from ``rise`` above, to any colliding geom of
-    anything not excluded (0 when it cuts one). Per-geom oriented boxes: a cabinet's overall box would hide its
+    anything not excluded (0 when it cuts one); ``closed``/``half``: the fingers closed or half open. Per-geom
+    oriented boxes: a cabinet's overall box would hide its
     open drawer, and a turned cabinet's thin walls have fat axis-aligned boxes."""
-    g = CLOSED_POINTS if closed else GRIPPER_POINTS
+    g = CLOSED_POINTS if closed else HALF_POINTS if half else GRIPPER_POINTS
     pts = g[:, :1] * mat[:, 0] + g[:, 1:2] * mat[:, 1] - g[:, 2:3] * mat[:, 2]
     pts = np.concatenate([pts + np.asarray(pos) + [0.0, 0.0, dz] for dz in np.linspace(0.0, rise, steps)])
     best = 1.0
@@ -151,6 +157,11 @@ class RimGrasp:
     avoid: tuple[float, ...] = ()  # local angles (rad) to stay away from (a mug's handle)
     local_angle: float | None = None
     center_z: float = field(default=0.0)
+    # Descend with the fingers half open (`HALF_OPEN`) when the open hand has less room than this at every rim
+    # point: a bowl in a drawer leaves the open outer finger ≤ 2 mm from the drawer's wall (measured), and the
+    # pads only need to straddle a ~5 mm wall.
+    narrow_below: float = 0.006
+    preshape: float = 0.0  # gripper closure to descend with, chosen with the rim point (0: fully open)
 
     def _rim(self, scene: Scene, obj: str, angle: float) -> tuple[np.ndarray, np.ndarray]:
         mat = quat_mat(scene.objects[obj].quat)
@@ -161,7 +172,17 @@ class RimGrasp:
         return scene.objects[obj].pos + mat @ local, mat @ radial
 
     def choose(self, scene: Scene, obj: str, orient: Orient = top_down, place: Room | None = None) -> None:
-        best, best_score = 0.0, -np.inf
+        self.local_angle, space = self._choose(scene, obj, orient, place, half=False)
+        self.preshape = 0.0
+        if space < self.narrow_below:
+            # (the hand's own box is sampled coarsely: a tie here still frees the fingers, which is what touches)
+            angle, half_space = self._choose(scene, obj, orient, place, half=True)
+            if half_space >= space:
+                self.local_angle, self.preshape = angle, HALF_OPEN
+
+    def _choose(self, scene: Scene, obj: str, orient: Orient, place: Room | None, half: bool) -> tuple[float, float]:
+        """(best local rim angle, the hand's room there) for the open or half-open hand."""
+        best, best_score, best_space = 0.0, -np.inf, 0.0
         hand_yaw = float(np.arctan2(-scene.eef_mat[0, 0], scene.eef_mat[1, 0]))
         for k in range(self.n):
             a = 2 * np.pi * k / self.n
@@ -171,9 +192,9 @@ class RimGrasp:
             flat = np.linalg.norm(radial[:2])
             if flat < 0.8:  # the wall leans more than ~35 degrees here
                 continue
-            # The open gripper goes straight down to the rim: it must miss everything but this bowl (the cabinet
+            # The gripper goes straight down to the rim: it must miss everything but this bowl (the cabinet
             # top over a drawer, a neighbour, the cabinet's side when the hand is turned along it).
-            space = gripper_clearance(scene, point, orient(point, closing_yaw(radial)), exclude={obj})
+            space = gripper_clearance(scene, point, orient(point, closing_yaw(radial)), exclude={obj}, half=half)
             if place is not None:  # ... and it must fit where the bowl goes (under a cabinet top, say)
                 space = min(space, place(point, closing_yaw(radial)))
             facing = -radial[0] / flat  # +1 when the point faces the robot
@@ -182,14 +203,15 @@ class RimGrasp:
             score = (
                 3.0 * flat
                 + 8.0 * min(space, 0.03)
+                - 200.0 * max(self.narrow_below - space, 0.0)  # a hand that would touch outweighs facing and turn
                 + 0.3 * facing
                 + 2.0 * point[2]
                 - 0.2 * turn
                 - 10.0 * max(reach - 0.7, 0.0)
             )
             if score > best_score:
-                best, best_score = a, score
-        self.local_angle = best
+                best, best_score, best_space = a, score, space
+        return best, best_space
 
     def pose(self, scene: Scene, obj: str) -> tuple[np.ndarray, float]:
         if self.local_angle is None:
@@ -253,6 +275,7 @@ class MugGrasp(RimGrasp):
 
 
 __all__ = [
+    "HALF_OPEN",
     "MAX_OPENING",
     "BoxGrasp",
     "MugGrasp",

@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from vvlaps.policies.experts.geometry import eef_yaw, obstacle_top, site_half_extents
+from vvlaps.policies.experts.geometry import eef_yaw, obstacle_top, site_half_extents, slide_out
 from vvlaps.policies.experts.motion import (
     CLOSE,
     OPEN,
@@ -199,35 +199,8 @@ class PickPlace:
         return max(options, key=margin)
 
     def _slide_target(self, scene: Scene) -> np.ndarray | None:
-        """Where to move the hand, at grasp height + 1 cm, so that nothing is above the object; None if clear."""
-        lo, hi = scene.aabbs[self.obj]
-        radius = 0.5 * float(np.max(hi[:2] - lo[:2]))
-        eef = scene.eef_pos
-
-        def blockers(shift: np.ndarray) -> list[np.ndarray]:
-            center = (lo[:2] + hi[:2]) / 2.0 + shift
-            found = []
-            for name, boxes in scene.geom_boxes.items():
-                if name == self.obj or not len(boxes):
-                    continue
-                ext = np.einsum("nij,nj->ni", np.abs(boxes.rot), boxes.half)
-                above = boxes.center[:, 2] - ext[:, 2] > hi[2] + 0.002
-                gap = np.maximum(np.abs(boxes.center[:, :2] - center) - ext[:, :2], 0.0)
-                found += list(boxes.center[above & (np.linalg.norm(gap, axis=1) < radius + 0.01), :2])
-            return found
-
-        over = blockers(np.zeros(2))
-        if not over:
-            return None
-        away = (lo[:2] + hi[:2]) / 2.0 - np.mean(over, axis=0)
-        away /= np.linalg.norm(away) + 1e-9
-        for dist in (0.03, 0.05, 0.07, 0.09):
-            shifts = [dist * np.array([np.cos(a), np.sin(a)]) for a in np.linspace(0, 2 * np.pi, 12, endpoint=False)]
-            free = [sh for sh in shifts if not blockers(sh)]
-            if free:
-                shift = max(free, key=lambda sh: float(sh @ away))  # straight out from under, not sideways
-                return np.array([eef[0] + shift[0], eef[1] + shift[1], eef[2] + 0.02])
-        return None
+        """Where to move the hand, at grasp height + 2 cm, so that nothing is above the object; None if clear."""
+        return slide_out(scene, self.obj)
 
     def _place_clearance(self, scene: Scene, grasp_point: np.ndarray, yaw: float) -> float:
         """How much room the open hand would have when releasing, if it held the object at ``grasp_point``."""
@@ -238,6 +211,14 @@ class PickPlace:
         ref = np.append(self._ref_xy(scene), lo[2])
         pos = np.append(goal_xy, goal_bottom + self.params.place_clearance) + (grasp_point - ref)
         return gripper_clearance(scene, pos, self._mat(scene, pos, yaw), exclude={self.obj}, rise=0.0, steps=1)
+
+    def _open_cmd(self, scene: Scene) -> float:
+        """Gripper command on the way to a grasp: open, or to the grasp's pre-shape (`RimGrasp.preshape`: half
+        open into a tight spot) and then held there (a zero command keeps the Panda's fingers where they are)."""
+        want = float(getattr(self.grasp, "preshape", 0.0))
+        if want <= 0.0 or scene.gripper_closure > want + 0.1:
+            return OPEN
+        return CLOSE if scene.gripper_closure < want - 0.1 else 0.0
 
     def _go(self, phase: str) -> None:
         self.phase, self.chunks_in_phase = phase, 0
@@ -298,19 +279,22 @@ class PickPlace:
         if self.phase == "approach":
             off = xy_dist(eef, grasp_pos)
             if off > 2 * tol and eef[2] < pre_z - 0.03:
-                return self._act(scene, [eef[0], eef[1], pre_z], OPEN)  # rise first: never sweep the table
+                return self._act(
+                    scene, [eef[0], eef[1], pre_z], self._open_cmd(scene)
+                )  # rise first: never sweep the table
             if self.travel_z is not None and off > 0.04 and self.travel_z > pre_z:
                 if eef[2] < self.travel_z - 0.03:
-                    return self._act(scene, [eef[0], eef[1], self.travel_z + 0.01], OPEN)
-                return self._act(scene, [grasp_pos[0], grasp_pos[1], self.travel_z], OPEN)
+                    return self._act(scene, [eef[0], eef[1], self.travel_z + 0.01], self._open_cmd(scene))
+                return self._act(scene, [grasp_pos[0], grasp_pos[1], self.travel_z], self._open_cmd(scene))
             yaw_err = 0.0
             if self.grasp is not None:  # (the libero_object script never turns, and never waited for it)
                 yaw_err = float(np.linalg.norm(rotation_error(scene.eef_mat, self._mat(scene, grasp_pos))))
             moving = self.last_eef is not None and float(np.linalg.norm(eef - self.last_eef)) > p.still
-            if off < tol and abs(eef[2] - pre_z) < 0.03 and yaw_err < p.yaw_tol and not moving:
+            shaped = self._open_cmd(scene) != CLOSE  # the fingers have reached a pre-shape, if any
+            if off < tol and abs(eef[2] - pre_z) < 0.03 and yaw_err < p.yaw_tol and not moving and shaped:
                 self._go("descend")
             else:
-                return self._act(scene, [grasp_pos[0], grasp_pos[1], pre_z], OPEN)
+                return self._act(scene, [grasp_pos[0], grasp_pos[1], pre_z], self._open_cmd(scene))
         if self.phase == "descend":
             grasp_z, off = float(grasp_pos[2]), xy_dist(eef, grasp_pos)
             if off < 1.5 * tol and abs(eef[2] - grasp_z) < p.align_tol:
@@ -320,7 +304,7 @@ class PickPlace:
                 # Go down only while centred; otherwise correct xy above the object's top, so that a finger
                 # never lands on it.
                 z = grasp_z if off < 1.2 * tol else max(min(eef[2], pre_z), top + 0.02)
-                return self._act(scene, [grasp_pos[0], grasp_pos[1], z], OPEN, speed=0.6)
+                return self._act(scene, [grasp_pos[0], grasp_pos[1], z], self._open_cmd(scene), speed=0.6)
         if self.phase == "close":
             if self.closed_steps >= p.close_steps + chunk_len:  # command saturated and fingers settled
                 if self.holding(scene):
