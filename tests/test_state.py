@@ -44,3 +44,21 @@ def test_snapshot_restores_success_and_counters(object_sim):
     assert sim.episode_steps == 4
     sim.restore(state)
     assert sim.episode_steps == 0 and not sim.done and not sim.success
+
+
+def test_random_reset_depends_on_its_seed_only():
+    """A soft reset puts fixtures home first: the scene of a seed does not depend on the episodes before it."""
+    from vvlaps.sim import make_simulator
+
+    sim = make_simulator("libero_spatial", 7)  # "the black bowl on the stove": placed on a fixture's region
+    try:
+        sim.reset_random(0)
+        first = np.array(sim.env.sim.data.qpos)
+        sim.reset_random(5)
+        sim.reset(3)
+        sim.reset_random(0)
+        np.testing.assert_array_equal(np.array(sim.env.sim.data.qpos), first)
+        touching = sim.scene().touching
+        assert any("bowl" in " ".join(p) and "stove" in " ".join(p) for p in touching), touching
+    finally:
+        sim.close()
