@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Rebuild the shipped compact-VLA bundles (src/vvlaps/assets/compact_*) from nothing but this repository.
-# Measured on 2 CPU cores: demos ~45 min, training ~76 min (strong) + ~17 min (weak), and per bundle: value
+# Measured on 2 CPU cores: demos ~45 min, training ~76 min (strong) + ~6 min (weak), and per bundle: value
 # rollouts ~30 min, the head, library and report ~5 min, the reactive evaluation ~10 min.
 # `make assets` runs it; OUT=... chooses where the intermediate files go (~5 GB of demonstrations).
 set -euo pipefail
@@ -9,19 +9,23 @@ SUITE=libero_object
 mkdir -p "$OUT"
 vvlaps demos generate --suite $SUITE --per-task 50 --render fast --seed 0 --out "$OUT/object_fast_50.hdf5"
 vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object" --steps 10000 --seed 0
-# Deliberately weaker, for planning experiments: 1 demonstration per task, 1500 steps.
-vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object_weak" --steps 1500 \
-  --max-demos-per-task 1 --seed 0
+# Deliberately weaker, for planning experiments: 1 demonstration per task, 700 steps on 1 thread (the step count
+# chosen on seeded random resets, `eval-policy --random-resets 5`: 50 %, never on the fixed init states).
+# Its own 10-per-task file (the same seeds as the first 10 of the 50) feeds its library.
+vvlaps demos generate --suite $SUITE --per-task 10 --render fast --seed 0 --out "$OUT/object_fast_10.hdf5"
+vvlaps train-policy --data "$OUT/object_fast_10.hdf5" --out "$OUT/compact_libero_object_weak" --steps 700 \
+  --max-demos-per-task 1 --seed 0 --threads 1
 for name in libero_object libero_object_weak; do
   ck="$OUT/compact_$name"
-  k=$([ $name = libero_object ] && echo 3 || echo 5)  # episodes per init state (the strong one's fail less)
+  k=3  # episodes per init state: episode 0 noise-free, 1-2 with seeded arm-action noise
+  demos=$([ $name = libero_object ] && echo object_fast_50 || echo object_fast_10)
   # Value data from the paper's init states 0, 3, 6, 9; held-out rollouts from the other six for the report.
   vvlaps collect --policy "$ck" --suite $SUITE --init-states 0,3,6,9 --episodes-per-state $k --out "$OUT/$name.value.h5"
   vvlaps collect --policy "$ck" --suite $SUITE --init-states 1,2,4,5,7,8 --episodes-per-state 1 \
     --out "$OUT/$name.heldout.h5"
   vvlaps train-value --data "$OUT/$name.value.h5" --out "$ck/value_head" --policy "$ck"
   # The library: this policy's successful rollouts plus the expert demonstrations (2000 medoids need > 2000 chunks).
-  vvlaps build-library --rollouts "$OUT/$name.value.h5" "$OUT/object_fast_50.hdf5" --k 2000 --out "$ck/library.npy"
+  vvlaps build-library --rollouts "$OUT/$name.value.h5" "$OUT/$demos.hdf5" --k 2000 --out "$ck/library.npy"
   vvlaps value-report --head "$ck/value_head" --data "$OUT/$name.value.h5" --heldout "$OUT/$name.heldout.h5" \
     --out "$OUT/reports/$name"
   vvlaps eval-policy --policy "$ck" --suite $SUITE --init-states 0-9 --out "$OUT/reports/$name/eval.json"

@@ -63,6 +63,20 @@ def exit_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="exit-with-parent").start()
 
 
+def _init_worker(parent: int, threads: int) -> None:
+    """A pool worker: exits with its parent, and runs torch on its share of the cores.
+
+    torch starts one OpenMP thread per core in every process; with a worker per core the threads oversubscribe
+    the machine and spin against each other (measured on 2 cores, 2 workers: a compact-VLA call took 400 ms
+    instead of 3 ms). Set before torch is imported, so its thread pool starts at this size.
+    """
+    import os
+
+    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    os.environ.setdefault("MKL_NUM_THREADS", str(threads))
+    exit_with_parent(parent)
+
+
 def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> Iterator[tuple[J, R]]:
     """Yield ``(job, fn(job))`` as jobs finish; ``workers == 1`` runs in this process (easy to debug)."""
     jobs = list(jobs)
@@ -76,7 +90,8 @@ def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> I
     import os
 
     n = min(workers, len(jobs) or 1)
-    with ProcessPoolExecutor(n, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+    threads = max(1, (os.cpu_count() or 1) // n)
+    with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(), threads)) as pool:
         pending: dict[Future, J] = {}
         queue = iter(jobs)
         for job in queue:  # keep at most 2 jobs per worker in flight so results stream in order-ish
