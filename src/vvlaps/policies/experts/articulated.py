@@ -69,6 +69,8 @@ class OpenDrawer(Phased):
     roll: float | None = None
     only_if_closed: bool = False  # skip when the drawer is already open enough (a prerequisite, not the goal)
     closed_chunks: int = 0
+    extra_lead: float = 0.0  # grows while the pull stalls (see the pull phase)
+    last_q: float | None = None
 
     def _geometry(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         axis = scene.joint_axes[self.joint]
@@ -138,7 +140,12 @@ class OpenDrawer(Phased):
                 self.chunks_in_phase = min(self.chunks_in_phase, 5)  # progress is measured by q, not time
                 # lead the handle by up to 5 cm, less near the goal: the drawer coasts ~3 cm after a full pull
                 lead = float(np.clip(abs(self.goal_q - q) - 0.015, 0.012, 0.05))
-                return self.move(scene, handle + out * lead, CLOSE, mat, fine=False)
+                # ... but a 1.2 cm lead is about the OSC's steady-state error: the hand can stop with the drawer
+                # a few mm short, for good (seen: q = -0.120 for -0.13). Lead further while q stands still.
+                stalled = self.last_q is not None and abs(q - self.last_q) < 0.0005
+                self.extra_lead = min(self.extra_lead + 0.005, 0.03) if stalled else 0.0
+                self.last_q = float(q)
+                return self.move(scene, handle + out * (lead + self.extra_lead), CLOSE, mat, fine=False)
         if self.phase == "release":
             if scene.gripper_closure < 0.5:  # the pads are off the bar: back away while they finish opening
                 self.go("retreat")
@@ -154,6 +161,8 @@ class OpenDrawer(Phased):
             # Turn the hand back to top-down up in free space: the next skill would otherwise turn it next to
             # the open drawer, and the arm swings into the cabinet (seen).
             goal = handle + out * self.standoff + np.array([0.0, 0.0, 0.12])
+            # (done within 0.4 rad: the next skill finishes the turn as it flies, up here in free space; waiting
+            # for 0.15 cost ~15 of libero_goal's 300 steps)
             if np.linalg.norm(rotation_error(scene.eef_mat, TOP_DOWN)) < 0.15 and eef[2] > goal[2] - 0.04:
                 self.go("done")
             else:

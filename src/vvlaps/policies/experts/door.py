@@ -49,8 +49,12 @@ class CloseDoor(Phased):
         point, tangent, yaw = self._push_point(scene)
         mat = yawed(TOP_DOWN, yaw)  # the fingers' broad side faces the push
         eef = scene.eef_pos
-        if (q - self.goal_q) * self.direction >= 0 and self.phase not in ("retreat", "done"):
-            self.go("retreat")
+        shut = (q - self.goal_q) * self.direction >= 0
+        if shut and self.phase not in ("hold", "retreat", "done"):
+            self.go("hold")
+        # Slow down over the last ~0.3 rad: a door swung shut at full speed hits its stop and bounces back open
+        # (seen: +0.012 -> -0.007 rad on the microwave, and further with each harder re-push).
+        gentle = float(np.clip(abs(q - self.goal_q) / 0.3, 0.3, 1.0))
         if self.phase in ("reach", "back_off"):
             chunk = self.hover_over(scene, point + np.array([0.0, 0.0, 0.1]), mat)
             if chunk is not None:
@@ -59,15 +63,23 @@ class CloseDoor(Phased):
             if abs(eef[2] - point[2]) < 0.012:
                 self.go("push")
             else:
-                return self.move(scene, point, CLOSE, mat, speed=0.7)
+                return self.move(scene, point, CLOSE, mat, speed=0.7 * gentle)
         if self.phase == "push":
             self.chunks_in_phase = min(self.chunks_in_phase, 10)
             target = point + np.append(tangent, 0.0) * 0.06
-            return self.move(scene, target, CLOSE, mat, fine=False)
+            return self.move(scene, target, CLOSE, mat, speed=gentle, fine=False)
+        if self.phase == "hold":
+            # Stop dead against the door while it settles on its stop, so that a rebound meets the hand. A zero
+            # action, not a move to the hand's position: the servo's integral offset would press on, squeezing
+            # the door into its joint limit, and it springs open when the hand leaves (seen: +0.014 -> -0.018).
+            if self.chunks_in_phase > 2:
+                self.go("retreat")
+            return np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, CLOSE])
         if self.phase == "retreat":
             back = point - np.append(tangent, 0.0) * 0.05 + np.array([0.0, 0.0, 0.06])
             if np.linalg.norm(eef - back) < 0.03:
-                self.go("done")
+                # check the door once the hand is off it, and push again if it sprang open
+                self.go("done") if shut else self.retry()
             else:
                 return self.move(scene, back, CLOSE, mat, fine=False)
         if self.phase in ("done", "failed"):

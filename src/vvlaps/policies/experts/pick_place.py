@@ -102,6 +102,7 @@ class PickPlace:
     last_eef: np.ndarray | None = None
     travel_z: float | None = None
     slide: np.ndarray | None = None
+    z_push: float = 0.0  # how far below the grasp height the descent aims (grows while it stands short)
 
     # -------------------------------------------------------------- geometry from the scene
     def _object_box(self, scene: Scene) -> tuple[np.ndarray, float, float]:
@@ -293,6 +294,7 @@ class PickPlace:
             shaped = self._open_cmd(scene) != CLOSE  # the fingers have reached a pre-shape, if any
             if off < tol and abs(eef[2] - pre_z) < 0.03 and yaw_err < p.yaw_tol and not moving and shaped:
                 self._go("descend")
+                self.z_push = 0.0
             else:
                 return self._act(scene, [grasp_pos[0], grasp_pos[1], pre_z], self._open_cmd(scene))
         if self.phase == "descend":
@@ -303,7 +305,12 @@ class PickPlace:
             else:
                 # Go down only while centred; otherwise correct xy above the object's top, so that a finger
                 # never lands on it.
-                z = grasp_z if off < 1.2 * tol else max(min(eef[2], pre_z), top + 0.02)
+                # Centred but standing still above the grasp height, touching nothing: the OSC's steady-state
+                # error (up to ~1 cm in z far from the base, seen); aim lower by a growing amount.
+                still = self.last_eef is not None and float(np.linalg.norm(eef - self.last_eef)) < 0.002
+                if still and eef[2] - grasp_z > p.align_tol and off < 1.2 * tol and not scene.contacts:
+                    self.z_push = min(self.z_push + max(0.004, float(eef[2] - grasp_z)), 0.02)
+                z = grasp_z - self.z_push if off < 1.2 * tol else max(min(eef[2], pre_z), top + 0.02)
                 return self._act(scene, [grasp_pos[0], grasp_pos[1], z], self._open_cmd(scene), speed=0.6)
         if self.phase == "close":
             if self.closed_steps >= p.close_steps + chunk_len:  # command saturated and fingers settled
