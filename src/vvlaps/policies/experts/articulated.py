@@ -114,7 +114,12 @@ class OpenDrawer(Phased):
             far = np.linalg.norm(eef - pre) > 0.06
             target = pre + np.array([0.0, 0.0, 0.04]) if far else pre
             rot_ok = np.linalg.norm(mat - scene.eef_mat) < 0.25
-            if not far and rot_ok and np.linalg.norm(eef - pre) < 0.012:
+            # Lined up means across and in height; how far out along the drawer's axis matters little, since
+            # `insert` goes along it anyway (the OSC takes ~20 steps to settle the last 2 cm out there, seen).
+            d = eef - pre
+            along = float(d @ out)
+            lined_up = np.linalg.norm(d - along * out) < 0.012 and abs(along) < 0.02
+            if not far and rot_ok and lined_up:
                 self.go("insert")
             else:
                 return self.move(scene, target, OPEN, mat, fine=not far)
@@ -140,9 +145,12 @@ class OpenDrawer(Phased):
                 self.chunks_in_phase = min(self.chunks_in_phase, 5)  # progress is measured by q, not time
                 # lead the handle by up to 5 cm, less near the goal: the drawer coasts ~3 cm after a full pull
                 lead = float(np.clip(abs(self.goal_q - q) - 0.015, 0.012, 0.05))
-                # ... but a 1.2 cm lead is about the OSC's steady-state error: the hand can stop with the drawer
-                # a few mm short, for good (seen: q = -0.120 for -0.13). Lead further while q stands still.
-                stalled = self.last_q is not None and abs(q - self.last_q) < 0.0005
+                # ... but a 1.2 cm lead is about the OSC's steady-state error, and the grip site can sit ~1.5 cm
+                # out from the handle's centre: the hand can stop with the drawer a few mm short for good (seen:
+                # q = -0.120 for -0.13), or even drag it back shut (-0.134 -> -0.121 for -0.15). Lead further
+                # while q makes no progress. (Leading the hand instead pulls harder all along, and a drawer
+                # that coasts past -0.13 hangs over a bowl beside the cabinet: libero_goal 3 lost 3/10.)
+                stalled = self.last_q is not None and (q - self.last_q) * self.direction < 0.0005
                 self.extra_lead = min(self.extra_lead + 0.005, 0.03) if stalled else 0.0
                 self.last_q = float(q)
                 return self.move(scene, handle + out * (lead + self.extra_lead), CLOSE, mat, fine=False)
@@ -187,6 +195,11 @@ class PushDrawer(Phased):
     direction: float = 1.0  # sign of q when closing
     approach_height: float = 0.08
     lean: float = 0.8
+    # Press this far above the bar's centre. At the centre the leaned hand ends up wedged between the table (its
+    # back edge) and the face of the drawer above, 1-2 mm short of shut (white cabinet, libero_10 task 3: q stops
+    # at -0.0013, and LIBERO wants q > 0); 5 mm up it shuts (seeds 1-4: q = +0.0002..0.0006), 1-2 cm up the
+    # hand meets the drawer above sooner.
+    height: float = 0.005
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
@@ -201,6 +214,7 @@ class PushDrawer(Phased):
         push_dir = -out
         mat = axis_rotation(np.array([push_dir[1], -push_dir[0], 0.0]), self.lean) @ yawed(TOP_DOWN, yaw + np.pi / 2)
         eef = scene.eef_pos
+        handle = handle + np.array([0.0, 0.0, self.height])
         start = handle + out * 0.05
         if (q - self.goal_q) * self.direction >= 0 and self.phase not in ("retreat", "done"):
             self.go("retreat")
