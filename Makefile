@@ -22,9 +22,9 @@ $(STAMP): pyproject.toml | $(BIN)/python
 install: $(STAMP)
 
 # The shipped "weak" compact VLA (the one meant for planning experiments) under VLA, VLAPS and V-VLAPS.
-DEMO_ARGS ?= --policy compact:libero_object_weak --suite libero_object --task 1 --init-state 0 --budget 60
+DEMO_ARGS ?= --policy compact:libero_object_weak --suite libero_object --task 7 --init-state 0 --budget 60
 demo: $(STAMP)
-	$(BIN)/vvlaps compare $(DEMO_ARGS) --video demo/vvlaps_libero_object_t1_i0.mp4 --out demo/compare.json
+	$(BIN)/vvlaps compare $(DEMO_ARGS) --video demo/vvlaps_libero_object_t7_i0.mp4 --out demo/compare.json
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
