@@ -219,9 +219,10 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
         ]
         starts = f"{args.random_resets} random resets per task (seeds from {args.reset_seed})"
     else:
-        inits = parse_ids(args.init_states or "0-9", first.num_init_states, "init-state id")
+        init_states = args.init_states or "0-9"
+        inits = parse_ids(init_states, first.num_init_states, "init-state id")
         jobs = [PolicyJob(args.suite, t, i, spec, render, args.seed) for t in tasks for i in inits]
-        starts = f"init states {args.init_states or '0-9'}"
+        starts = f"init states {init_states}"
     results = evaluate_policy(jobs, args.workers)
     table = Table(title=f"{policy.name} on {args.suite}, {starts} ({render} render)")
     for col in ("task", "instruction", "success", "rate", "mean steps"):

@@ -53,16 +53,18 @@ def serve(sim, req: StepRequest) -> StepReply:
         # The reference mode is a stock robosuite env: its own env.step (three forward passes per substep).
         split, sim.split_step = sim.split_step, False
         steps, res = 0, None
-        for a in req.chunk:
-            res = sim.step_chunk(a[None])
-            steps += res.steps
-            r0 = time.perf_counter()
-            for cam in req.cameras:
-                sim.render(cam)
-            render_s += time.perf_counter() - r0
-            if res.done:
-                break
-        sim.split_step = split
+        try:
+            for a in req.chunk:
+                res = sim.step_chunk(a[None])
+                steps += res.steps
+                r0 = time.perf_counter()
+                for cam in req.cameras:
+                    sim.render(cam)
+                render_s += time.perf_counter() - r0
+                if res.done:
+                    break
+        finally:  # a worker's simulator serves other requests after this one
+            sim.split_step = split
         success, done = res.success, res.done
     else:
         res = sim.step_chunk(req.chunk)
