@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--suite", default="libero_object")
     p.add_argument("--task", type=int, default=0)
     p.add_argument("--policy", default="compact", help="a policy spec, or 'untrained' (the architecture only)")
-    p.add_argument("--library", help="default: the policy's own, else the public VLAPS library in ../shared/data")
+    p.add_argument("--library", help="a .npy or a shipped name; default: the policy's own, else vlaps-public")
     p.add_argument("--seconds", type=float, default=60.0, help="time window of each search")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "search_throughput.json"))
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         lib_path = args.library or default_library(policy)
     except VvlapsError:
-        lib_path = Path(__file__).resolve().parents[2] / "shared" / "data" / "vlaps_octo_2000_medoids.npy"
+        lib_path = "vlaps-public"
     library = ChunkLibrary.load(lib_path)
     ours_render = default_render_mode(policy)
     endless = {"iterations": 10**6, "terminate_on_success": False}

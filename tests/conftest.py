@@ -51,8 +51,6 @@ def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, 
 
 @pytest.fixture(scope="module")
 def public_library():
-    from pathlib import Path
-
     from vvlaps.search.library import ChunkLibrary
 
-    return ChunkLibrary.load(Path(__file__).resolve().parents[2] / "shared" / "data" / "vlaps_octo_2000_medoids.npy")
+    return ChunkLibrary.load("vlaps-public")

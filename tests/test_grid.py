@@ -24,7 +24,7 @@ import pytest
 from conftest import make_tiny_policy
 from vvlaps.cli import build_parser, main
 
-LIBRARY = Path(__file__).resolve().parents[2] / "shared" / "data" / "vlaps_octo_2000_medoids.npy"
+LIBRARY = "vlaps-public"  # shipped in the package
 SECTIONS = (
     "Success by suite, condition and budget",
     "Per-task success",

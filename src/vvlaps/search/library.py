@@ -19,6 +19,15 @@ import numpy as np
 from vvlaps.errors import ConfigError
 from vvlaps.io import atomic_path, write_json
 
+# Libraries shipped inside the package, by name (`--library NAME`); each .npy has its provenance in the .json
+# beside it. ``vlaps-public``: the public VLAPS code's 2000 k-medoids of successful Octo chunks over all five
+# suites (github.com/cyrusneary/vlaps, MIT; LICENSE.vlaps beside it), the paper-faithful branching.
+NAMED_LIBRARIES = {"vlaps-public": "vlaps_public.npy"}
+
+
+def named_library_path(name: str) -> Path:
+    return Path(__file__).resolve().parent.parent / "assets" / "libraries" / NAMED_LIBRARIES[name]
+
 
 @dataclass(frozen=True)
 class ChunkLibrary:
@@ -46,11 +55,17 @@ class ChunkLibrary:
 
     @classmethod
     def load(cls, path: str | Path) -> ChunkLibrary:
+        """A .npy file (its .json metadata beside it), or the name of a shipped library (`NAMED_LIBRARIES`)."""
+        if str(path) in NAMED_LIBRARIES and not Path(path).exists():
+            path = named_library_path(str(path))
         path = Path(path)
         if path.suffix != ".npy":
             path = path.with_suffix(".npy")
         if not path.is_file():
-            raise ConfigError(f"no action-chunk library at {path}", "build one with `vvlaps build-library`")
+            raise ConfigError(
+                f"no action-chunk library at {path}",
+                f"build one with `vvlaps build-library` or name a shipped one: {', '.join(NAMED_LIBRARIES)}",
+            )
         try:
             chunks = np.load(path, allow_pickle=False)
         except ValueError as exc:
