@@ -170,7 +170,7 @@ def load_grid_config(path: str | Path, base: GridConfig | None = None) -> GridCo
 
 
 def paper_grid() -> GridConfig:
-    """The paper's grid: 3 conditions × 5 suites × 10 tasks × 10 init states × {600, 1800} s (docs/ALGORITHM.md)."""
+    """The paper's grid (its §4): 3 conditions × 5 suites × 10 tasks × 10 init states × {600, 1800} s."""
     from vvlaps.sim.suites import SUITES
 
     return GridConfig(

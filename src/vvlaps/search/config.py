@@ -15,7 +15,7 @@ Exploration = Literal["parent", "child"]
 
 @dataclass(frozen=True)
 class SearchConfig:
-    """MCTS hyperparameters (V-VLAPS paper, Table "MCTS hyperparameters", and ALGORITHM.md).
+    """MCTS hyperparameters (V-VLAPS paper, appendix B, Table "MCTS hyperparameters"; docs/design.md).
 
     Attributes:
         num_candidates: expansions per node (10): the VLA chunk plus 9 β draws from the library.
@@ -23,8 +23,8 @@ class SearchConfig:
         alpha_psi: the ψ prior, softmax of -α·distance (α = 5).
         include_vla_chunk: the VLA's own chunk is always a candidate.
         c_puct: PUCT exploration weight (1.0 in the paper; the public VLAPS config used 1.4).
-        exploration: ``parent``: c·ψ·√N(parent)/(1+N(child)) (ALGORITHM.md, standard PUCT); ``child``: the
-            paper's printed U = ψ·√N(v,a)/(1+N(v,a)).
+        exploration: ``parent``: c·ψ·√N(parent)/(1+N(child)) (standard PUCT, as the public VLAPS agent computes
+            it); ``child``: the paper's printed U = ψ·√N(v,a)/(1+N(v,a)) (its eq. 1).
         gamma: discount per control step (0.99); a tree level is γ^chunk_steps.
         max_depth: no selection below this depth (80).
         iterations: MCTS iterations per decision (300).

@@ -1,4 +1,4 @@
-"""VLAPS / V-VLAPS Monte Carlo Tree Search over VLA action chunks (ALGORITHM.md §6-8).
+"""VLAPS / V-VLAPS Monte Carlo Tree Search over VLA action chunks (the paper's §3.3).
 
 One iteration: *select* by PUCT through fully expanded nodes; *expand* the highest-ψ unexpanded candidate
 (restore, 4 control steps); *instantiate* the child with one policy call (its VLA chunk, candidates, ψ, and for

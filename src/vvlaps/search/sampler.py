@@ -1,4 +1,6 @@
-"""The β candidate sampler and the ψ PUCT prior of VLAPS (ALGORITHM.md §4-5), as pure functions.
+"""The β candidate sampler and the ψ PUCT prior of VLAPS, as pure functions.
+
+Sources: the paper's §3.3 and appendix B, and the public VLAPS agent (VLAPS/vlaps/agents/vlaps_agent.py).
 
 At a node, the VLA proposes its chunk c_vla. The node's candidates are c_vla itself plus ``num_candidates - 1``
 library chunks drawn without replacement; each draw is, with probability ε, uniform over the chunks not yet

@@ -158,7 +158,7 @@ def puct_scores(
     value_weight: float = 0.0,
     rollout_q: bool = True,
 ) -> np.ndarray:
-    """SCORE(v, a) of each expanded child: [Q] + λ_V·Q_θ + U (ALGORITHM.md §6, §8; paper eq. 1-2)."""
+    """SCORE(v, a) of each expanded child: [Q] + λ_V·Q_θ + U (the paper's §3.3, eq. 1-2)."""
     n_child = tree.visits[children]
     q = np.where(n_child > 0, tree.value_sum[children] / np.maximum(n_child, 1e-12), 0.0)
     if exploration == "parent":

@@ -1,7 +1,7 @@
 """The `fast` render mode: no MSAA and simplified *visual* meshes.
 
 LIBERO's render cost is vertex work over ~300k visual triangles, independent of resolution
-(shared/docs/LIBERO_FACTS.md). Collision meshes and the physics are untouched: only meshes used exclusively by
+(docs/libero.md). Collision meshes and the physics are untouched: only meshes used exclusively by
 non-colliding geoms are simplified, in place inside the model's face arrays (the first k faces of each mesh's
 block, with ``mesh_facenum`` lowered to k), before the GL context uploads them. The simplification of each mesh
 is computed once with meshoptimizer and cached on disk, keyed by the mesh's exact data.

@@ -9,7 +9,7 @@ from vvlaps.errors import GLUnavailableError
 
 _BACKENDS = {"egl": "egl", "osmesa": "osmesa", "glfw": None}
 
-# robosuite reads these at import; EGL is what works headless on these machines (LIBERO_FACTS.md).
+# robosuite reads these at import; EGL is what works headless on these machines (docs/libero.md).
 os.environ.setdefault("MUJOCO_GL", "egl")
 if _BACKENDS.get(os.environ["MUJOCO_GL"]):
     os.environ.setdefault("PYOPENGL_PLATFORM", _BACKENDS[os.environ["MUJOCO_GL"]])

@@ -1,4 +1,4 @@
-"""`SimState`: everything a LIBERO env needs to replay bit-exactly (see shared/docs/LIBERO_FACTS.md).
+"""`SimState`: everything a LIBERO env needs to replay bit-exactly (see docs/libero.md).
 
 `env.get_sim_state()` (time, qpos, qvel) alone diverges after one chunk. Exact replay also needs the solver's
 warm start, the actuator controls, the Panda gripper's integrated command, the OSC controller's goals and the

@@ -9,7 +9,7 @@ import numpy as np
 from vvlaps.sim.types import Scene
 
 # The grip site's world orientation for a top-down grasp at yaw 0 (fingers close along world y). A wrong frame
-# here spins the fingers by 90° (LIBERO_FACTS.md).
+# here spins the fingers by 90° (docs/libero.md).
 TOP_DOWN = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 OPEN, CLOSE = -1.0, 1.0
 

@@ -30,7 +30,7 @@ from vvlaps.sim.types import Scene
 
 @dataclass
 class PickPlaceParams:
-    """Geometry of the script; defaults solve libero_object (LIBERO_FACTS.md: lift to ~0.30 m, 1.2 cm floor)."""
+    """Geometry of the script; defaults solve libero_object (docs/libero.md: lift to ~0.30 m, 1.2 cm floor)."""
 
     approach_clearance: float = 0.08  # pre-grasp height above the object's top
     floor_margin: float = 0.012  # lowest fingertip height above the object's bottom

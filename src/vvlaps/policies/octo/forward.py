@@ -2,7 +2,8 @@
 
 `OctoModel.sample_actions` runs the transformer and then throws its outputs away, so the readout the value head
 needs would cost a second pass. This function repeats `sample_actions`' body (octo-models/octo:
-octo/model/octo_model.py) and also returns the readout (../shared/docs/OCTO.md, (b)).
+octo/model/octo_model.py) and also returns the readout (the `readout_action` token group of
+octo/model/octo_module.py; docs/octo.md).
 
 Imported only after `octo` imported successfully, so importing jax here at the top is safe.
 """

@@ -13,7 +13,8 @@ from vvlaps.policies.base import PolicyOutput
 from vvlaps.policies.octo import processing
 from vvlaps.sim.types import CameraSpec, Observation
 
-# Every new batch shape recompiles (~10 s on CPU, OCTO.md (c)), so batches are padded up to one of a few sizes.
+# Every new batch shape recompiles (~10 s on CPU, measured; docs/octo.md), so batches are padded up to one of a
+# few sizes.
 # Powers of two waste at most half a bucket; 32 covers one batched call across a worker pool; bigger batches
 # are split into 32s.
 DEFAULT_BUCKETS: tuple[int, ...] = (1, 2, 4, 8, 16, 32)

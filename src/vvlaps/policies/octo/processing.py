@@ -1,6 +1,7 @@
 """Pre- and post-processing between vvlaps' LIBERO observations and Octo's inputs and outputs (numpy only).
 
-Everything LIBERO-specific about Octo lives here; sources are in ../shared/docs/OCTO.md, (d).
+Everything LIBERO-specific about Octo lives here; sources: the public VLAPS code
+(VLAPS/vlaps/environments/libero_utils.py, agents/octo_agent.py) and Octo's data pipeline (octo/data/); docs/octo.md.
 """
 
 from __future__ import annotations
@@ -79,7 +80,8 @@ def check_tokenizers(model_config: Mapping[str, Any]) -> None:
     """Refuse checkpoints that tokenize inputs vvlaps does not feed (proprio, other low-dim keys).
 
     Octo skips a tokenizer whose input is missing with only a log line, which would run such a model out of
-    distribution without a word. The LIBERO finetunes read images and language only (OCTO.md, (d)).
+    distribution without a word. The LIBERO finetunes read images and language only (Octo's
+    finetune configs; docs/octo.md).
     """
     for name, spec in model_config.get("observation_tokenizers", {}).items():
         kwargs = spec.get("kwargs", {}) if isinstance(spec, Mapping) else {}
