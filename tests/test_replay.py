@@ -123,3 +123,18 @@ def test_split_stepping_equals_env_step_through_a_grasp(object_sim):
     robosuite, ok2 = episode(False)
     assert ok and ok2, "the expert solves task 0 from init state 0"
     assert split == robosuite
+
+
+@pytest.mark.parametrize("start", ["init_state", "random_reset"])
+def test_first_observation_equals_a_render_of_its_state(object_sim, start):
+    """Equal states give equal observations from the first step: the view after reset and the wait steps is the
+    view of that state restored (robosuite's env.step leaves body poses one substep stale)."""
+    sim = object_sim
+    first = sim.observe() if (sim.reset(0) if start == "init_state" else sim.reset_random(7)) else None
+    sim.step_chunk(np.tile([0.2, 0.0, 0.1, 0.0, 0.0, 0.0, 1.0], (4, 1)))  # somewhere else, then back
+    sim.restore(first.state)
+    again = sim.observe()
+    assert again.state == first.state
+    for cam in first.images:
+        np.testing.assert_array_equal(first.images[cam], again.images[cam], err_msg=cam)
+    np.testing.assert_array_equal(first.ee_pos, again.ee_pos)

@@ -185,6 +185,10 @@ class LiberoSimulator:
         action = np.asarray(proto.wait_action, dtype=np.float64)
         for _ in range(proto.wait_steps):
             self.env.step(action)
+        # As after every chunk (step_chunk): env.step leaves body poses one substep stale, so without this the
+        # policy's first view differed from a render of the same state (measured: 16–53 grey levels on up to 7 %
+        # of wrist pixels) and the first success check read stale positions.
+        self.env.sim.forward()
         self._success = bool(self.env._check_success())
         return self.snapshot()
 
