@@ -11,8 +11,33 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any, Generic, TypeVar
 
+import numpy as np
+
 K = TypeVar("K")
 V = TypeVar("V")
+
+
+@dataclass(frozen=True)
+class PolicyEntry:
+    """The policy's output at one state, and Q_θ of that state from the same call's readout.
+
+    Attributes:
+        chunk: float32[H, 7], the VLA's chunk.
+        readout: float32[D].
+        value: Q_θ(state), NaN without a value function (or when the head gave a non-finite value).
+    """
+
+    chunk: np.ndarray
+    readout: np.ndarray
+    value: float
+
+
+@dataclass(frozen=True)
+class RolloutEntry:
+    """What a leaf rollout from one state returned: ``ret``, and the chunks to a simulated success (or None)."""
+
+    ret: float
+    actions: list[np.ndarray] | None
 
 
 class LRU(Generic[K, V]):
@@ -49,14 +74,14 @@ class LRU(Generic[K, V]):
 
 @dataclass
 class SearchCaches:
-    """policy: digest -> (chunk, readout, value); transitions: (digest, chunk bytes) -> StepReply without
-    images; rollouts: digest -> (return, actions to success or None)."""
+    """policy: digest -> PolicyEntry; transitions: (digest, chunk bytes) -> StepReply without images;
+    rollouts: digest -> RolloutEntry."""
 
     enabled: bool = True
     max_entries: int = 40_000
-    policy: LRU[str, Any] = field(init=False)
-    transitions: LRU[tuple[str, bytes], Any] = field(init=False)
-    rollouts: LRU[str, Any] = field(init=False)
+    policy: LRU[str, PolicyEntry] = field(init=False)
+    transitions: LRU[tuple[str, bytes], Any] = field(init=False)  # StepReply (search.pool imports nothing here)
+    rollouts: LRU[str, RolloutEntry] = field(init=False)
 
     def __post_init__(self) -> None:
         self.policy = LRU(self.max_entries, self.enabled)

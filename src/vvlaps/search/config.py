@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import typing
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -11,6 +13,9 @@ from vvlaps.search import sampler
 
 Execute = Literal["plan", "first_chunk"]
 Exploration = Literal["parent", "child"]
+LeafEval = Literal["rollout", "value", "truncated"]
+Expansion = Literal["one", "all"]
+PruneBy = Literal["value", "prior_value"]
 
 
 @dataclass(frozen=True)
@@ -36,7 +41,22 @@ class SearchConfig:
         root_choice: without a success, ``sample`` a root child with probability ∝ visits, or take the ``max``.
         value_weight: λ_V of V-VLAPS (1.0); used only when a value function is given.
         rollout_q: keep the rollout mean Q in the score beside λ_V·Q_θ (the paper is ambiguous: both exist).
-        leaf_eval: ``rollout`` (VLAPS) or ``value`` (no rollout: the child's Q_θ is its return; needs a value fn).
+        leaf_eval: ``rollout`` (VLAPS); ``value`` (no rollout: the child's Q_θ is its return); ``truncated``
+            (roll out at most ``rollout_horizon`` steps, then bootstrap with γ^k·Q_θ(s_k)). The last two need a
+            value head.
+        rollout_horizon: control steps of a ``truncated`` rollout before it bootstraps (>= 1).
+        leaf_mix: λ ∈ [0, 1]: a leaf is worth (1-λ)·rollout return + λ·Q_θ(leaf) (AlphaGo's mixing; 0: off).
+        cutoff: stop a rollout once Q_θ stayed below this value ∈ [0, 1] for ``cutoff_patience`` decisions
+            (worth 0, or γ^k·Q_θ when ``truncated``); None: off.
+        cutoff_patience: consecutive low-valued decisions before the cut-off (>= 1).
+        expansion: ``one`` candidate per iteration in ψ order (the paper's), or ``all`` candidates of a node at
+            its first visit, so Q_θ of every child is known before any rollout (AlphaZero-style).
+        prune_top_k: with ``expansion=all`` and a value head, keep only the k children ranked highest by
+            ``prune_by`` (``value``: Q_θ; ``prior_value``: ψ·Q_θ); 0: off (the paper's future work).
+        reuse_tree: after executing a root child's chunk, its subtree (matched by exact state) becomes the next
+            search's root, with its visit counts.
+        search_budget_s: a wall cap per search beside the episode's budget (the public VLAPS code's per-search
+            cap); None: a search may use all the episode's remaining budget (the paper's reading).
         virtual_loss: visits added along in-flight paths so parallel workers spread out.
         use_caches: reuse policy outputs, transitions and rollout returns keyed by an exact state hash.
         render_every_step: render both cameras after every simulated control step, as a stock robosuite env
@@ -62,7 +82,16 @@ class SearchConfig:
     root_choice: Literal["sample", "max"] = "sample"
     value_weight: float = 1.0
     rollout_q: bool = True
-    leaf_eval: Literal["rollout", "value"] = "rollout"
+    leaf_eval: LeafEval = "rollout"
+    rollout_horizon: int = 100
+    leaf_mix: float = 0.0
+    cutoff: float | None = None
+    cutoff_patience: int = 3
+    expansion: Expansion = "one"
+    prune_top_k: int = 0
+    prune_by: PruneBy = "value"
+    reuse_tree: bool = False
+    search_budget_s: float | None = None
     virtual_loss: float = 1.0
     use_caches: bool = True
     render_every_step: bool = False
@@ -78,12 +107,38 @@ class SearchConfig:
             (self.execute in ("plan", "first_chunk"), "execute must be 'plan' or 'first_chunk'"),
             (self.exploration in ("parent", "child"), "exploration must be 'parent' or 'child'"),
             (self.root_choice in ("sample", "max"), "root_choice must be 'sample' or 'max'"),
-            (self.leaf_eval in ("rollout", "value"), "leaf_eval must be 'rollout' or 'value'"),
+            (self.leaf_eval in ("rollout", "value", "truncated"), "leaf_eval must be rollout, value or truncated"),
+            (self.rollout_horizon >= 1, "rollout_horizon must be >= 1"),
+            (0.0 <= self.leaf_mix <= 1.0, "leaf_mix must be in [0, 1]"),
+            (self.cutoff is None or 0.0 <= self.cutoff <= 1.0, "cutoff must be in [0, 1] (or none)"),
+            (self.cutoff_patience >= 1, "cutoff_patience must be >= 1"),
+            (self.expansion in ("one", "all"), "expansion must be 'one' or 'all'"),
+            (self.prune_top_k >= 0, "prune_top_k must be >= 0"),
+            (self.prune_top_k == 0 or self.expansion == "all", "prune_top_k needs expansion=all"),
+            (self.prune_by in ("value", "prior_value"), "prune_by must be 'value' or 'prior_value'"),
+            (
+                self.search_budget_s is None or (math.isfinite(self.search_budget_s) and self.search_budget_s > 0),
+                "search_budget_s must be a positive number of seconds (or none)",
+            ),
+            (math.isfinite(self.c_puct) and self.c_puct >= 0, "c_puct must be a finite number >= 0"),
             (self.on_budget_exhausted in ("stop", "vla"), "on_budget_exhausted must be 'stop' or 'vla'"),
         ]
         for ok, msg in checks:
             if not ok:
                 raise ConfigError(f"bad search config: {msg}")
+
+    def value_options(self) -> list[str]:
+        """The options set here that read Q_θ, so need a value head."""
+        return [
+            name
+            for name, on in (
+                (f"leaf_eval={self.leaf_eval}", self.leaf_eval in ("value", "truncated")),
+                ("leaf_mix", self.leaf_mix > 0),
+                ("cutoff", self.cutoff is not None),
+                ("prune_top_k", self.prune_top_k > 0),
+            )
+            if on
+        ]
 
     def replace(self, **changes: Any) -> SearchConfig:
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
@@ -120,23 +175,38 @@ def get_preset(name: str) -> SearchConfig:
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:
-    """``["c_puct=1.4", "execute=first_chunk"]`` -> typed field values."""
+    """``["c_puct=1.4", "execute=first_chunk", "cutoff=none"]`` -> typed field values (checked here, in one line)."""
     fields = {f.name: f for f in dataclasses.fields(SearchConfig)}
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, raw = item.partition("=")
-        key = key.strip().replace("-", "_")
+        key, raw = key.strip().replace("-", "_"), raw.strip()
         if not sep or key not in fields:
             raise ConfigError(f"bad search option '{item}'", f"write key=value with a key among: {', '.join(fields)}")
-        default = getattr(PRESETS["paper"], key)
-        if isinstance(default, bool):
-            if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
-                raise ConfigError(f"search option {key} takes true/false, got '{raw}'")
-            out[key] = raw.lower() in ("true", "1", "yes")
-        elif isinstance(default, int):
-            out[key] = int(raw)
-        elif isinstance(default, float):
-            out[key] = float(raw)
-        else:
-            out[key] = raw
+        out[key] = _parse_value(key, raw)
     return out
+
+
+def _parse_value(key: str, raw: str) -> Any:
+    hint = typing.get_type_hints(SearchConfig)[key]
+    args = typing.get_args(hint)
+    if type(None) in args:  # `X | None`: "none" turns the option off
+        if raw.lower() in ("none", "off", "null"):
+            return None
+        hint = next(a for a in args if a is not type(None))
+    if typing.get_origin(hint) is Literal:
+        if raw not in typing.get_args(hint):
+            raise ConfigError(f"search option {key} takes one of {', '.join(typing.get_args(hint))}, got '{raw}'")
+        return raw
+    if hint is bool:
+        if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise ConfigError(f"search option {key} takes true/false, got '{raw}'")
+        return raw.lower() in ("true", "1", "yes")
+    try:
+        value = hint(raw)
+    except ValueError:
+        kind = "an integer" if hint is int else "a number"
+        raise ConfigError(f"search option {key} takes {kind}, got '{raw}'") from None
+    if hint is float and not math.isfinite(value):
+        raise ConfigError(f"search option {key} must be finite, got '{raw}'")
+    return value

@@ -1,63 +1,62 @@
 """VLAPS / V-VLAPS Monte Carlo Tree Search over VLA action chunks (the paper's §3.3).
 
-One iteration: *select* by PUCT through fully expanded nodes; *expand* the highest-ψ unexpanded candidate
-(restore, 4 control steps); *instantiate* the child with one policy call (its VLA chunk, candidates, ψ, and for
-V-VLAPS Q_θ from the readout of that same call); *evaluate* (terminal: 1 on success, else 0; otherwise a VLA
-rollout of at most 300 steps returning γ^k on success at step k); *back up* with γ^4 per level.
+One iteration (``expansion=one``, the paper's): *select* by the score through fully expanded nodes; *expand*
+the highest-ψ unexpanded candidate (restore, 4 control steps); *instantiate* the child with one policy call (its
+VLA chunk, candidates, ψ, and for V-VLAPS Q_θ from the readout of that same call); *evaluate* the leaf
+(terminal: 1 on success, else 0; otherwise `search.leaf`: a VLA rollout returning γ^k on success at step k);
+*back up* with γ^4 per level.
 
-Iterations are coroutines (generators) that yield simulator requests and policy requests. The scheduler keeps
-one iteration per simulator worker in flight (virtual loss spreads them over the tree), gathers the policy
-requests of all workers into one batched call, and answers from exact-state-hash caches when it can.
+``expansion=all`` decouples expansion from evaluation (AlphaZero-style): the first visit of a node simulates
+all its candidates at once (4 steps each and one batched policy call, about a tenth of one rollout), so Q_θ of
+every child is known before any rollout; selection then descends and picks the child to evaluate by the full
+score from the first iteration on, and ``prune_top_k`` can drop the children the value head ranks lowest.
+
+Iterations are coroutines over `search.model` calls; `search.scheduler` runs them over the worker pool.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import time
-from collections.abc import Generator
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from vvlaps.errors import ConfigError
-from vvlaps.search.cache import SearchCaches
+from vvlaps.search.cache import PolicyEntry, SearchCaches
 from vvlaps.search.config import SearchConfig
+from vvlaps.search.leaf import make_leaf
 from vvlaps.search.library import ChunkLibrary
-from vvlaps.search.pool import StepReply, StepRequest, WorkerDied
+from vvlaps.search.model import SearchModel
 from vvlaps.search.sampler import psi_prior, sample_candidates
+from vvlaps.search.scheduler import REVISITED, Scheduler
+from vvlaps.search.score import make_score
 from vvlaps.search.stats import SearchResult, SearchStats
-from vvlaps.search.tree import PENDING, UNEXPANDED, Tree, add_virtual_loss, backup, puct_scores, remove_virtual_loss
+from vvlaps.search.tree import PENDING, UNEXPANDED, Tree, add_virtual_loss, backup, remove_virtual_loss
 from vvlaps.sim.state import SimState
 from vvlaps.sim.types import Observation
 
-
-@dataclass(frozen=True)
-class _Sim:
-    request: StepRequest
+_EMPTY = np.zeros(0, np.float32)
 
 
 @dataclass(frozen=True)
-class _Policy:
-    state: SimState
-    obs: Observation
+class Selection:
+    """Where an iteration goes. ``expand``: candidate k of v; ``expand_all``: every candidate of v;
+    ``evaluate``: v, an expanded child not evaluated yet; ``revisit``: v is terminal or at max depth;
+    ``wait``: everything selectable is in flight."""
+
+    kind: Literal["expand", "expand_all", "evaluate", "revisit", "wait"]
+    path: list[int] = field(default_factory=list)  # root ... v
+    v: int = -1
+    k: int = -1
 
 
-@dataclass
-class _Running:
-    gen: Generator
-    path: list[int]
-    v: int
-    k: int
-    waiting: Any = None
-    slot: int = -1
+@dataclass(frozen=True)
+class Outcome:
+    """An iteration's result: ``ret`` backed up from ``leaf`` (a child of the path's end, or its end)."""
 
-
-@dataclass
-class _Outcome:
     ret: float
-    child: int
+    leaf: int
     solution: list[np.ndarray] | None = None
 
 
@@ -85,264 +84,245 @@ class MCTS:
                 f"{policy.readout_dim}-d ones",
                 "train a value head on this policy's readouts",
             )
-        if cfg.leaf_eval == "value" and value_fn is None:
-            raise ConfigError("leaf_eval=value needs a value head", "pass --value HEAD or use leaf_eval=rollout")
+        needs = cfg.value_options()
+        if needs and value_fn is None:
+            raise ConfigError(f"{', '.join(needs)} need(s) a value head", "pass --value HEAD or use --planner vvlaps")
         self.policy, self.library, self.cfg, self.pool = policy, library, cfg, pool
         self.value_fn, self.seed = value_fn, seed
         self.caches = caches if caches is not None else SearchCaches(enabled=cfg.use_caches)
+        self.model = SearchModel(policy, value_fn, self.caches, cfg.render_every_step)
+        self.score = make_score(cfg, with_value=value_fn is not None)
+        self.leaf = make_leaf(cfg)
         self.level_discount = cfg.gamma**cfg.chunk_steps
 
-    # ------------------------------------------------------------------ policy and value
-    def _policy_batch(self, reqs: list[_Policy], instruction: str, stats: SearchStats) -> list[tuple]:
-        """(chunk, readout, value) for each request: cached by exact state, else one batched policy call."""
-        out: list[tuple | None] = [None] * len(reqs)
-        todo = []
-        for i, r in enumerate(reqs):
-            hit = self.caches.policy.get(r.state.digest())
-            if hit is not None:
-                out[i] = hit
-                stats.policy_cache_hits += 1
-            else:
-                todo.append(i)
-        if todo:
-            t0 = time.perf_counter()
-            res = self.policy.act([reqs[i].obs for i in todo], instruction)
-            stats.time["policy"] += time.perf_counter() - t0
-            stats.policy_calls += 1
-            stats.policy_evals += len(todo)
-            values = np.full(len(todo), math.nan)
-            if self.value_fn is not None:
-                t0 = time.perf_counter()
-                values = np.asarray(self.value_fn(res.readouts), dtype=np.float64).reshape(-1)
-                stats.time["value"] += time.perf_counter() - t0
-                bad = ~np.isfinite(values)
-                if bad.any():  # never let a NaN into the tree: the value term is dropped for that node
-                    stats.value_nan += int(bad.sum())
-                    values[bad] = math.nan
-            for j, i in enumerate(todo):
-                entry = (res.chunks[j], res.readouts[j], float(values[j]))
-                self.caches.policy.put(reqs[i].state.digest(), entry)
-                out[i] = entry
-        return out
-
-    def _instantiate(self, tree: Tree, v: int, chunk: np.ndarray, value: float, decision: int) -> None:
+    def _instantiate(self, tree: Tree, v: int, entry: PolicyEntry, decision: int) -> None:
         cfg = self.cfg
         rng = np.random.default_rng([self.seed, decision, v])
         cands, idx = sample_candidates(
-            self.library.flat, chunk, rng, cfg.num_candidates, cfg.alpha_beta, cfg.epsilon, cfg.include_vla_chunk
+            self.library.flat, entry.chunk, rng, cfg.num_candidates, cfg.alpha_beta, cfg.epsilon, cfg.include_vla_chunk
         )
-        tree.instantiate(v, cands, psi_prior(cands, chunk, cfg.alpha_psi), idx, value)
+        tree.instantiate(v, cands, psi_prior(cands, entry.chunk, cfg.alpha_psi), idx, entry.value, entry.chunk)
 
-    # ------------------------------------------------------------------ one iteration (a coroutine)
-    def _step(self, state: SimState, chunk: np.ndarray, stats: SearchStats):
-        """Yield a simulator request unless the transition is cached; returns a StepReply.
-
-        Cached replies carry no images; a hit is used only when the successor needs no policy call or its
-        policy output is cached too.
-        """
-        key = (state.digest(), chunk.tobytes())
-        hit = self.caches.transitions.get(key)
-        if hit is not None and (hit.success or hit.done or hit.state.digest() in self.caches.policy):
-            stats.cached_transitions += 1
-            return hit
-        rep: StepReply = yield _Sim(
-            StepRequest(state, chunk, self.policy.cameras, render_every_step=self.cfg.render_every_step)
-        )
-        stats.sim_steps += rep.steps
-        stats.time["sim"] += rep.sim_s
-        stats.time["render"] += rep.render_s
-        self.caches.transitions.put(key, dataclasses.replace(rep, obs=None))  # images would fill the memory
-        return rep
-
-    def _policy_at(self, rep: StepReply):
-        """The policy output at a reply's state: from the cache, or one policy request."""
-        if rep.obs is None:
-            return self.caches.policy.get(rep.state.digest())
-        (entry,) = yield _Policy(rep.state, rep.obs)
-        return entry
-
-    def _rollout(self, state: SimState, chunk: np.ndarray, stats: SearchStats):
-        """VLA rollout of at most `rollout_steps`: (return, actions to success or None)."""
-        cfg = self.cfg
-        cached = self.caches.rollouts.get(state.digest())
-        if cached is not None:
-            stats.cached_rollouts += 1
-            return cached
-        visited: list[tuple[str, int]] = [(state.digest(), 0)]
-        actions: list[np.ndarray] = []
-        k, s, ret, solved, ended = 0, state, 0.0, False, False
-        while k < cfg.rollout_steps:
-            rep = yield from self._step(s, chunk[: min(len(chunk), cfg.rollout_steps - k)], stats)
-            actions.append(chunk[: rep.steps])
-            k += rep.steps
-            s = rep.state
-            if rep.success:
-                ret, solved = cfg.gamma**k, True
-                break
-            if rep.done:
-                ended = True  # the episode's step limit: every state on the way fails too
-                break
-            if k >= cfg.rollout_steps:
-                break
-            chunk = (yield from self._policy_at(rep))[0]
-            visited.append((s.digest(), k))
-        self.caches.rollouts.put(state.digest(), (ret, actions if solved else None))
-        if solved or ended:  # exact for the states the rollout passed through, whatever their horizon
-            for j, (digest, kj) in enumerate(visited[1:], start=1):
-                tail = actions[j:] if solved else None
-                self.caches.rollouts.put(digest, (cfg.gamma ** (k - kj) if solved else 0.0, tail))
-        return ret, actions if solved else None
-
-    def _iteration(self, tree: Tree, v: int, k: int, decision: int, stats: SearchStats):
-        cfg = self.cfg
+    # ------------------------------------------------------------------ one iteration (coroutines)
+    def _expand(self, tree: Tree, sel: Selection, decision: int, stats: SearchStats):
+        """Candidate k of v: simulate it, instantiate the child, evaluate the child."""
+        v, k = sel.v, sel.k
         chunk = tree.cand[v, k]
-        rep = yield from self._step(tree.states[v], chunk, stats)
-        solution = None
-        value, vla_chunk = math.nan, None
+        rep = yield from self.model.step(tree.states[v], chunk, stats)
+        entry = None
         if rep.success:
-            ret = 1.0
-            solution = [*tree.chunks_to(v), chunk[: rep.steps]]
+            ret, solution = 1.0, [*tree.chunks_to(v), chunk[: rep.steps]]
         elif rep.done:
-            ret = 0.0
+            ret, solution = 0.0, None
         else:
-            vla_chunk, _, value = yield from self._policy_at(rep)
-            if cfg.leaf_eval == "value":
-                ret = 0.0 if math.isnan(value) else value
-            else:
-                ret, tail = yield from self._rollout(rep.state, vla_chunk, stats)
-                if tail is not None:
-                    solution = [*tree.chunks_to(v), chunk, *tail]
+            entry = yield from self.model.policy_at(rep)
+            leaf = yield from self.leaf(self.model, rep.state, entry, stats)
+            ret, solution = leaf.ret, (None if leaf.actions is None else [*tree.chunks_to(v), chunk, *leaf.actions])
         child = tree.add_node(rep.state, v, k, success=rep.success, terminal=rep.done, steps=rep.steps)
-        if vla_chunk is not None:
-            t0 = time.perf_counter()
-            self._instantiate(tree, child, vla_chunk, value, decision)
-            stats.time["tree"] += time.perf_counter() - t0
-        return _Outcome(ret, child, solution)
+        tree.evaluated[child] = True
+        if entry is not None:
+            self._timed_instantiate(tree, child, entry, decision, stats)
+        return Outcome(ret, child, solution)
+
+    def _expand_all(self, tree: Tree, sel: Selection, decision: int, stats: SearchStats, claim: set[int]):
+        """Every candidate of v at once (one batched policy call), then evaluate the best child by the score."""
+        v = sel.v
+        n = int(tree.n_cand[v])
+        reps = []
+        for k in range(n):
+            reps.append((yield from self.model.step(tree.states[v], tree.cand[v, k], stats)))
+        entries = yield from self.model.policy_at_all(reps)
+        kids = []
+        for k, (rep, entry) in enumerate(zip(reps, entries, strict=True)):
+            child = tree.add_node(rep.state, v, k, success=rep.success, terminal=rep.done, steps=rep.steps)
+            if entry is not None:
+                self._timed_instantiate(tree, child, entry, decision, stats)
+            kids.append(child)
+        wins = [c for c in kids if tree.success[c]]
+        if wins:
+            best = max(wins, key=lambda c: tree.prior[c])
+            return Outcome(1.0, best, plan_to(tree, best))
+        self._prune(tree, np.asarray(kids), stats)
+        c = self._best(tree, v, tree.expanded_children(v))
+        claim.add(c)  # no other iteration may evaluate c while this one does
+        return (yield from self._evaluate(tree, c, stats))
+
+    def _evaluate(self, tree: Tree, c: int, stats: SearchStats):
+        """The leaf evaluation of an expanded child (its policy output is in the tree)."""
+        if tree.terminal[c]:
+            return Outcome(1.0 if tree.success[c] else 0.0, c, plan_to(tree, c) if tree.success[c] else None)
+        entry = PolicyEntry(tree.vla_chunk[c], _EMPTY, float(tree.value_est[c]))
+        leaf = yield from self.leaf(self.model, tree.states[c], entry, stats)
+        return Outcome(leaf.ret, c, None if leaf.actions is None else [*tree.chunks_to(c), *leaf.actions])
+
+    def _timed_instantiate(self, tree: Tree, v: int, entry: PolicyEntry, decision: int, stats: SearchStats) -> None:
+        t0 = time.perf_counter()
+        self._instantiate(tree, v, entry, decision)
+        stats.time["tree"] += time.perf_counter() - t0
+
+    def _prune(self, tree: Tree, kids: np.ndarray, stats: SearchStats) -> None:
+        """Keep the ``prune_top_k`` children the value head ranks highest (by Q_θ, or by ψ·Q_θ)."""
+        top = self.cfg.prune_top_k
+        if top <= 0 or len(kids) <= top:
+            return
+        key = tree.value_est[kids] * (tree.prior[kids] if self.cfg.prune_by == "prior_value" else 1.0)
+        key = np.where(np.isfinite(key) & ~tree.terminal[kids], key, -np.inf)
+        order = np.argsort(-key, kind="stable")
+        tree.pruned[kids[order[top:]]] = True
+        stats.pruned += len(kids) - top
 
     # ------------------------------------------------------------------ selection
-    def _select(self, tree: Tree) -> tuple[str, list[int], int, int]:
-        """('expand', path, v, k) | ('revisit', path, v, -1) | ('wait', [], -1, -1)."""
-        cfg = self.cfg
+    def _best(self, tree: Tree, v: int, kids: np.ndarray) -> int:
+        return int(kids[int(np.argmax(self.score(tree, v, kids)))])
+
+    def _select(self, tree: Tree, busy: set[int]) -> Selection:
+        """Descend by the score to the first node that needs work (``busy``: children being evaluated)."""
+        cfg, all_at_once = self.cfg, self.cfg.expansion == "all"
         v, path = 0, [0]
         while True:
             if tree.terminal[v] or tree.depth[v] >= cfg.max_depth:
-                return "revisit", path, v, -1
-            k = tree.next_unexpanded(v)
-            if k is not None:
-                return "expand", path, v, k
+                return Selection("revisit", path, v)
+            if all_at_once:
+                if np.all(tree.children[v, : tree.n_cand[v]] == UNEXPANDED):
+                    return Selection("expand_all", path, v)
+            else:
+                k = tree.next_unexpanded(v)
+                if k is not None:
+                    return Selection("expand", path, v, k)
             kids = tree.expanded_children(v)
+            kids = kids[~tree.pruned[kids]]
+            kids = np.asarray([c for c in kids if c not in busy], dtype=kids.dtype)
             if len(kids) == 0:
-                return "wait", [], -1, -1  # every candidate of v is being simulated right now
-            vw = cfg.value_weight if self.value_fn is not None else 0.0
-            scores = puct_scores(tree, v, kids, cfg.c_puct, cfg.exploration, vw, cfg.rollout_q)
-            v = int(kids[int(np.argmax(scores))])
+                return Selection("wait")  # every candidate of v is being simulated right now
+            v = self._best(tree, v, kids)
             path.append(v)
+            if not tree.evaluated[v]:
+                return Selection("evaluate", path, v)
 
     # ------------------------------------------------------------------ the search
     def search(
-        self, root_state: SimState, root_obs: Observation, instruction: str, deadline: float, decision: int = 0
+        self,
+        root_state: SimState,
+        root_obs: Observation,
+        instruction: str,
+        deadline: float,
+        decision: int = 0,
+        reuse: Tree | None = None,
     ) -> SearchResult:
-        """Search until a simulated success, `iterations`, or ``deadline`` (a `time.perf_counter()` value)."""
+        """Search until a simulated success, `iterations`, or ``deadline`` (a `time.perf_counter()` value).
+
+        ``reuse``: a tree whose root is ``root_state`` (e.g. the executed child's subtree of the last search,
+        `tree.reroot`); its nodes and statistics are kept and the search goes on from them.
+        """
         cfg = self.cfg
         t_start = time.perf_counter()
         stats = SearchStats()
-        tree = Tree(cfg.iterations + 2, cfg.num_candidates, self.policy.chunk_len)
-        root = tree.add_node(root_state)
-        (entry,) = self._policy_batch([_Policy(root_state, root_obs)], instruction, stats)
-        self._instantiate(tree, root, entry[0], entry[2], decision)
-        running: dict[int, _Running] = {}
-        policy_queue: list[int] = []
-        solution, started = None, 0
-
-        def advance(slot: int, value: Any) -> None:
-            nonlocal solution
-            r = running[slot]
-            try:
-                req = r.gen.send(value)
-            except StopIteration as stop:
-                out: _Outcome = stop.value
-                t0 = time.perf_counter()
-                remove_virtual_loss(tree, r.path, cfg.virtual_loss)
-                backup(tree, [*r.path, out.child], out.ret, self.level_discount)
-                stats.time["tree"] += time.perf_counter() - t0
-                stats.iterations += 1
-                if out.solution is not None and solution is None:
-                    solution = out.solution
-                    stats.solved_at_iteration = stats.iterations
-                del running[slot]
-                return
-            r.waiting = req
-            if isinstance(req, _Sim):
-                self.pool.submit(slot, req.request)
-            else:
-                policy_queue.append(slot)
-
-        def abandon(slot: int) -> None:
-            r = running.pop(slot)
-            remove_virtual_loss(tree, r.path, cfg.virtual_loss)
-            if tree.children[r.v, r.k] == PENDING:
-                tree.children[r.v, r.k] = UNEXPANDED
-            stats.abandoned += 1
-
-        while True:
-            if solution is not None and cfg.terminate_on_success:
-                break
-            if time.perf_counter() >= deadline:
-                stats.timed_out = True
-                break
-            t0 = time.perf_counter()
-            for slot in range(self.pool.size):  # one iteration in flight per worker
-                if slot in running or started >= cfg.iterations:
-                    continue
-                kind, path, v, k = self._select(tree)
-                if kind == "wait":
-                    break
-                started += 1
-                if kind == "revisit":  # a terminal or max-depth node: back up what it is worth again
-                    ret = (1.0 if tree.success[v] else 0.0) if tree.terminal[v] else tree.q(v)
-                    backup(tree, path, ret, self.level_discount)
-                    stats.iterations += 1
-                    continue
-                tree.children[v, k] = PENDING
-                add_virtual_loss(tree, path, cfg.virtual_loss)
-                running[slot] = _Running(self._iteration(tree, v, k, decision, stats), path, v, k, slot=slot)
-                stats.time["tree"] += time.perf_counter() - t0
-                advance(slot, None)
-                t0 = time.perf_counter()
-            if not running:
-                if started >= cfg.iterations:
-                    break
-                continue  # only revisits were possible: select again
-            replies = self.pool.poll(timeout=0.0 if policy_queue else 0.05)
-            for slot, rep in replies:
-                if slot not in running:
-                    continue  # a reply for an abandoned iteration
-                if isinstance(rep, Exception):
-                    if not isinstance(rep, WorkerDied):
-                        raise rep
-                    abandon(slot)
-                    self.pool.restart(slot)
-                    stats.worker_restarts += 1
-                    continue
-                advance(slot, rep)
-            if policy_queue and not replies:
-                slots, policy_queue[:] = list(policy_queue), []
-                entries = self._policy_batch([running[s].waiting for s in slots], instruction, stats)
-                for s, e in zip(slots, entries, strict=True):
-                    advance(s, (e,))
-        outstanding = {slot for slot, r in running.items() if isinstance(r.waiting, _Sim)}
-        for slot in list(running):  # out of time (or solved): drop what is in flight
-            abandon(slot)
-        self._drain(outstanding)
+        per_iteration = cfg.num_candidates if cfg.expansion == "all" else 1
+        capacity = (cfg.iterations + 1) * per_iteration + 2
+        tree = Tree(capacity, cfg.num_candidates, self.policy.chunk_len) if reuse is None else reuse
+        if reuse is None:
+            tree.add_node(root_state)
+        else:
+            stats.reused_nodes = tree.size
+            tree.grow(tree.size + capacity)
+        if tree.n_cand[0] == 0:
+            (entry,) = self.model.policy_batch([(root_state, root_obs)], instruction, stats)
+            self._instantiate(tree, 0, entry, decision)
+        run = _Run(self, tree, stats, decision, instruction)
+        report = Scheduler(self.pool).run(run, deadline)
+        stats.timed_out, stats.worker_restarts = report.timed_out, report.worker_restarts
         stats.nodes, stats.max_depth = tree.size, tree.max_depth()
         stats.time["wall"] = time.perf_counter() - t_start
-        return SearchResult.build(tree, stats, solution, cfg, np.random.default_rng([self.seed, decision, 1 << 20]))
+        rng = np.random.default_rng([self.seed, decision, 1 << 20])
+        return SearchResult.build(tree, stats, run.solution, cfg, rng)
 
-    def _drain(self, slots: set[int]) -> None:
-        """Collect the replies still owed by ``slots`` so that the next search starts with idle workers."""
-        give_up = time.perf_counter() + 60.0
-        while slots and time.perf_counter() < give_up:
-            for s, rep in self.pool.poll(timeout=0.05):
-                slots.discard(s)
-                if isinstance(rep, WorkerDied):
-                    self.pool.restart(s)
+
+@dataclass
+class _Flight:
+    sel: Selection
+    claimed: set[int] = field(default_factory=set)  # nodes this iteration evaluates (kept out of selection)
+
+
+class _Run:
+    """One search's mutable state, driven by the scheduler (`search.scheduler.Iterations`)."""
+
+    def __init__(self, mcts: MCTS, tree: Tree, stats: SearchStats, decision: int, instruction: str) -> None:
+        self.m, self.tree, self.stats, self.decision, self.instruction = mcts, tree, stats, decision, instruction
+        self.cfg = mcts.cfg
+        self.solution: list[np.ndarray] | None = None
+        self.started = 0
+        self.flights: dict[int, _Flight] = {}
+
+    def stop(self) -> bool:
+        return self.solution is not None and self.cfg.terminate_on_success
+
+    def exhausted(self) -> bool:
+        return self.started >= self.cfg.iterations
+
+    @property
+    def busy(self) -> set[int]:
+        """Nodes whose leaf evaluation is in flight."""
+        return set().union(*(f.claimed for f in self.flights.values()))
+
+    def start(self, slot: int):
+        tree, stats, m = self.tree, self.stats, self.m
+        t0 = time.perf_counter()
+        sel = m._select(tree, self.busy)
+        if sel.kind == "wait":
+            return None
+        self.started += 1
+        if sel.kind == "revisit":  # a terminal or max-depth node: back up what it is worth again
+            v = sel.v
+            ret = (1.0 if tree.success[v] else 0.0) if tree.terminal[v] else tree.q(v)
+            backup(tree, sel.path, ret, m.level_discount)
+            stats.iterations += 1
+            return REVISITED
+        flight = _Flight(sel)
+        if sel.kind == "expand":
+            tree.children[sel.v, sel.k] = PENDING
+            gen = m._expand(tree, sel, self.decision, stats)
+        elif sel.kind == "expand_all":
+            tree.children[sel.v, : tree.n_cand[sel.v]] = PENDING
+            gen = m._expand_all(tree, sel, self.decision, stats, flight.claimed)
+        else:
+            flight.claimed.add(sel.v)
+            gen = m._evaluate(tree, sel.v, stats)
+        add_virtual_loss(tree, sel.path, self.cfg.virtual_loss)
+        self.flights[slot] = flight
+        stats.time["tree"] += time.perf_counter() - t0
+        return gen
+
+    def finish(self, slot: int, out: Outcome) -> None:
+        t0 = time.perf_counter()
+        flight = self.flights.pop(slot)
+        tree = self.tree
+        remove_virtual_loss(tree, flight.sel.path, self.cfg.virtual_loss)
+        path = flight.sel.path if flight.sel.kind == "evaluate" else [*flight.sel.path, out.leaf]
+        backup(tree, path, out.ret, self.m.level_discount)
+        tree.evaluated[out.leaf] = True
+        self.stats.time["tree"] += time.perf_counter() - t0
+        self.stats.iterations += 1
+        if out.solution is not None and self.solution is None:
+            self.solution = out.solution
+            self.stats.solved_at_iteration = self.stats.iterations
+
+    def abandon(self, slot: int) -> None:
+        flight = self.flights.pop(slot)
+        tree, sel = self.tree, flight.sel
+        remove_virtual_loss(tree, sel.path, self.cfg.virtual_loss)
+        if sel.kind == "expand" and tree.children[sel.v, sel.k] == PENDING:
+            tree.children[sel.v, sel.k] = UNEXPANDED
+        elif sel.kind == "expand_all":  # only this iteration expands v: nothing else of its row is pending
+            row = tree.children[sel.v, : tree.n_cand[sel.v]]
+            row[row == PENDING] = UNEXPANDED
+        self.stats.abandoned += 1
+
+    def answer_policy(self, items: list) -> list:
+        return self.m.model.policy_batch(items, self.instruction, self.stats)
+
+
+def plan_to(tree: Tree, v: int) -> list[np.ndarray]:
+    """The chunks from the root to v, the last one cut where its simulation stopped (at a success)."""
+    chunks = tree.chunks_to(v)
+    chunks[-1] = chunks[-1][: tree.steps[v] - tree.steps[tree.parent[v]]]
+    return chunks

@@ -30,6 +30,10 @@ class SearchStats:
     value_nan: int = 0
     abandoned: int = 0
     worker_restarts: int = 0
+    rollout_cutoffs: int = 0  # rollouts stopped by the value cut-off
+    pruned: int = 0  # children cut at expansion (prune_top_k)
+    reused_nodes: int = 0  # nodes carried over from the last search (reuse_tree)
+    root_psi_vla: float | None = None  # ψ of the VLA's own chunk at the root (None when it is not a candidate)
     timed_out: bool = False
     solved: bool = False
     solved_at_iteration: int = -1
@@ -78,6 +82,8 @@ class SearchResult:
             for c in kids
         ]
         stats.value_spread = value_spread(tree)
+        vla = np.flatnonzero(tree.cand_index[0, : tree.n_cand[0]] == -1)
+        stats.root_psi_vla = float(tree.cand_prior[0, vla[0]]) if len(vla) else None
         if solution is not None:
             stats.solved = True
             acts = np.concatenate(solution) if cfg.execute == "plan" else solution[0]
@@ -99,4 +105,12 @@ def value_spread(tree: Tree) -> dict[str, float | int | None]:
         return float(vals.max() - vals.min()) if len(vals) >= 2 else None
 
     deeper = [x for x in (spread(v) for v in range(1, tree.size)) if x is not None]
-    return {"root": spread(0), "deeper_mean": float(np.mean(deeper)) if deeper else None, "deeper_nodes": len(deeper)}
+    root = tree.value_est[tree.expanded_children(0)]
+    root = root[np.isfinite(root)]
+    return {
+        "root": spread(0),
+        "root_min": float(root.min()) if len(root) else None,
+        "root_max": float(root.max()) if len(root) else None,
+        "deeper_mean": float(np.mean(deeper)) if deeper else None,
+        "deeper_nodes": len(deeper),
+    }

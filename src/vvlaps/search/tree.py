@@ -41,6 +41,9 @@ class Tree:
     cand_prior: np.ndarray = field(init=False)  # float64[N, K]
     cand_index: np.ndarray = field(init=False)  # int64[N, K]: library index, -1 for the VLA chunk
     n_cand: np.ndarray = field(init=False)  # int32[N]; 0 = not instantiated yet
+    vla_chunk: np.ndarray = field(init=False)  # float32[N, H, 7]: the VLA's own chunk at the node
+    evaluated: np.ndarray = field(init=False)  # bool[N]: its leaf evaluation has been backed up
+    pruned: np.ndarray = field(init=False)  # bool[N]: cut at expansion; never selected
     states: list[SimState | None] = field(init=False)
     size: int = 0
 
@@ -61,6 +64,9 @@ class Tree:
         self.cand_prior = np.zeros((n, k))
         self.cand_index = np.full((n, k), -1, np.int64)
         self.n_cand = np.zeros(n, np.int32)
+        self.vla_chunk = np.zeros((n, h, 7), np.float32)
+        self.evaluated = np.zeros(n, bool)
+        self.pruned = np.zeros(n, bool)
         self.states = [None] * n
 
     # ------------------------------------------------------------------ building
@@ -88,12 +94,32 @@ class Tree:
         return v
 
     def instantiate(
-        self, v: int, candidates: np.ndarray, priors: np.ndarray, lib_index: np.ndarray, value: float = math.nan
+        self,
+        v: int,
+        candidates: np.ndarray,
+        priors: np.ndarray,
+        lib_index: np.ndarray,
+        value: float = math.nan,
+        vla_chunk: np.ndarray | None = None,
     ) -> None:
         n = len(candidates)
         self.cand[v, :n], self.cand_prior[v, :n], self.cand_index[v, :n] = candidates, priors, lib_index
         self.n_cand[v] = n
         self.value_est[v] = value
+        if vla_chunk is not None:
+            self.vla_chunk[v] = vla_chunk
+
+    def grow(self, capacity: int) -> None:
+        """Make room for ``capacity`` nodes in all (keeping every node)."""
+        if capacity <= self.capacity:
+            return
+        extra = capacity - self.capacity
+        for name, fill in _NODE_ARRAYS.items():
+            a = getattr(self, name)
+            pad = np.full((extra, *a.shape[1:]), fill, a.dtype)
+            setattr(self, name, np.concatenate([a, pad]))
+        self.states.extend([None] * extra)
+        self.capacity = capacity
 
     # ------------------------------------------------------------------ queries
     def q(self, v: int) -> float:
@@ -146,7 +172,43 @@ class Tree:
                     "children": self.children[v, : self.n_cand[v]].tolist(),
                 }
             )
+            if self.pruned[v]:
+                nodes[-1]["pruned"] = True
         return {"nodes": nodes}
+
+
+# Every per-node array and its value before a node is added (what `grow` pads with).
+_NODE_ARRAYS = {
+    "parent": -1, "edge": -1, "depth": 0, "visits": 0.0, "value_sum": 0.0, "prior": 0.0, "success": False,
+    "terminal": False, "value_est": np.nan, "steps": 0, "children": UNEXPANDED, "cand": 0.0, "cand_prior": 0.0,
+    "cand_index": -1, "n_cand": 0, "vla_chunk": 0.0, "evaluated": False, "pruned": False,
+}  # fmt: skip
+
+
+def reroot(tree: Tree, v: int) -> Tree:
+    """The subtree below v as a tree of its own (v becomes node 0), with every statistic kept.
+
+    Tree reuse: after the root's child v is executed, the next search starts from this subtree. Depths and
+    step counts are re-measured from v.
+    """
+    keep = [v]
+    for u in keep:  # breadth first: parents before children
+        keep.extend(int(c) for c in tree.children[u, : tree.n_cand[u]] if c >= 0)
+    new = Tree(len(keep), tree.k, tree.h)
+    idx = np.asarray(keep)
+    remap = np.full(tree.size, UNEXPANDED, np.int64)
+    remap[idx] = np.arange(len(keep))
+    for name in _NODE_ARRAYS:
+        getattr(new, name)[:] = getattr(tree, name)[idx]
+    kids = new.children
+    new.children[:] = np.where(kids >= 0, remap[np.maximum(kids, 0)], UNEXPANDED)
+    new.parent[:] = np.where(new.parent >= 0, remap[np.maximum(new.parent, 0)], -1)
+    new.parent[0], new.edge[0], new.prior[0] = -1, -1, 0.0
+    new.depth -= new.depth[0]
+    new.steps -= new.steps[0]
+    new.states = [tree.states[u] for u in keep]
+    new.size = len(keep)
+    return new
 
 
 def puct_scores(
