@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from vvlaps.errors import ConfigError, EpisodeFinishedError, StateMismatchError
-from vvlaps.sim import Protocol, make_simulator
+from vvlaps.sim import EvalProtocol, make_simulator
 
 
 def vvlaps(*args: str, env: dict[str, str] | None = None, timeout: int = 300) -> subprocess.CompletedProcess:
@@ -68,7 +68,7 @@ def test_no_usable_opengl(tmp_path, env):
 
 def test_stepping_a_finished_episode(object_sim):
     sim = object_sim
-    short = dataclasses.replace(sim.task, protocol=Protocol(max_steps=6))
+    short = dataclasses.replace(sim.task, protocol=EvalProtocol(max_steps=6))
     sim.task = short
     try:
         sim.reset(0)
@@ -79,7 +79,7 @@ def test_stepping_a_finished_episode(object_sim):
         with pytest.raises(EpisodeFinishedError, match="reached its step limit \\(6\\); reset or restore"):
             sim.step_chunk(np.zeros((1, 7)))
     finally:
-        sim.task = dataclasses.replace(short, protocol=Protocol.for_suite("libero_object"))
+        sim.task = dataclasses.replace(short, protocol=EvalProtocol.for_suite("libero_object"))
 
 
 def test_bad_actions_and_foreign_states(object_sim):

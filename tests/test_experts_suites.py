@@ -6,11 +6,16 @@ Episodes start from fixed init states (seeded random resets depend on the env's 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import ClassVar
+
 import numpy as np
 import pytest
 
 from vvlaps.eval.runner import run_episode
 from vvlaps.policies.experts import PLANNERS, ScriptedExpert
+from vvlaps.policies.experts.basic import Phased
 from vvlaps.sim import get_task
 
 CASES = [
@@ -42,6 +47,38 @@ def test_planners_cover_every_task():
         for task_id in range(10):
             skills = PLANNERS[suite](get_task(suite, task_id))
             assert skills and all(callable(s) for s in skills)
+
+
+def test_a_skill_has_a_handler_for_each_phase():
+    """A phase without its `on_<phase>` handler is caught when the skill's class is defined, not mid-episode."""
+
+    class Phase(StrEnum):
+        REACH = "reach"
+        BACK_OFF = "back_off"
+        DONE = "done"
+        FAILED = "failed"
+
+    with pytest.raises(TypeError, match=r"missing: \['back_off'\]"):
+
+        @dataclass
+        class Half(Phased):
+            phases: ClassVar[type[StrEnum]] = Phase
+
+            def on_reach(self, now):
+                return None
+
+    @dataclass
+    class Whole(Phased):
+        phases: ClassVar[type[StrEnum]] = Phase
+
+        def on_reach(self, now):
+            self.go("back_off")
+
+        def on_back_off(self, now):
+            return np.zeros(7)
+
+    skill = Whole()
+    assert skill.phase is Phase.REACH and skill.run_phases(None) is not None and skill.phase is Phase.BACK_OFF
 
 
 def test_rim_grasp_retries_after_a_miss():

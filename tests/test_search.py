@@ -20,7 +20,7 @@ from vvlaps.search.config import SearchConfig, get_preset
 from vvlaps.search.mcts import MCTS
 from vvlaps.search.pool import InProcessPool, ProcessPool
 from vvlaps.search.tree import UNEXPANDED
-from vvlaps.sim import Protocol
+from vvlaps.sim import EvalProtocol
 from vvlaps.value import ValueHead
 
 CFG = SearchConfig(iterations=25, rollout_steps=24)
@@ -68,7 +68,7 @@ def test_finds_a_simulated_success_and_the_plan_replays(setup, public_library):
 def test_terminal_children_are_never_expanded(setup, public_library):
     sim, policy, _ = setup
     root = sim.reset(0)  # far from success: a child can only end by the step limit, 4 steps away
-    near_limit = dataclasses.replace(sim.task, protocol=Protocol(max_steps=root.timestep - 10 + 4))
+    near_limit = dataclasses.replace(sim.task, protocol=EvalProtocol(max_steps=root.timestep - 10 + 4))
     saved, sim.task = sim.task, near_limit
     try:
         res = _search(sim, policy, public_library, root, cfg=CFG.replace(iterations=15))

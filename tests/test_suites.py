@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from vvlaps.errors import OutOfRangeError, UnknownSuiteError
-from vvlaps.sim.suites import MAX_STEPS, SUITES, WAIT_STEPS, Protocol, get_task, list_tasks, num_tasks
+from vvlaps.sim.suites import MAX_STEPS, SUITES, WAIT_STEPS, EvalProtocol, get_task, list_tasks, num_tasks
 
 
 @pytest.mark.parametrize(
@@ -25,7 +25,7 @@ def test_suite_tasks_and_protocol(suite, n_tasks, max_steps, vlaps_steps):
     assert all(t.instruction and t.instruction == t.instruction.strip() for t in tasks)
     assert len({t.name for t in tasks}) == n_tasks
     assert all(t.num_init_states == 50 for t in tasks)
-    assert tasks[0].protocol == Protocol(max_steps=max_steps)
+    assert tasks[0].protocol == EvalProtocol(max_steps=max_steps)
     assert get_task(suite, 0, limits="vlaps").protocol.max_steps == vlaps_steps
     assert tasks[0].protocol.wait_steps == WAIT_STEPS == 10
     assert tasks[0].protocol.wait_action == (0, 0, 0, 0, 0, 0, -1)

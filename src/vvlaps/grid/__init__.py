@@ -4,7 +4,7 @@
 - `plan`: defaults resolved and fingerprinted, the cross product expanded, each episode keyed;
 - `store`: the results store (WAL, one transaction per episode, UNIQUE keys);
 - `worker`, `backends`, `driver`: episodes run in workers that return records; the driver alone writes;
-- `live`: the progress view; `report` (+ `aggregate`, `plots`, `render`): the paper's tables and figures.
+- `live`: the progress view; `report` (+ `aggregate`, `plots`, `markup`): the paper's tables and figures.
 """
 
 from vvlaps.grid.config import GridConfig, get_grid_preset, load_grid_config

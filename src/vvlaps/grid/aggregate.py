@@ -35,7 +35,9 @@ def column_label(col: Column) -> str:
 
 
 def columns(rows: list[dict[str, Any]]) -> list[Column]:
-    """The VLA first, then each planned condition by increasing budget (the paper's table layout)."""
+    """The columns every report table uses, in order: the conditions as `CONDITIONS` lists them (VLA, VLAPS,
+    V-VLAPS), each at every budget the rows have, budgets increasing; the VLA (no budget) is one column. The
+    tables put one suite (or task) per row against these columns."""
     cols = {(r["condition"], r["budget_s"]) for r in rows}
     return sorted(cols, key=lambda c: (CONDITIONS.index(c[0]), -1.0 if c[1] is None else c[1]))
 

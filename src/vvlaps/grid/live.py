@@ -71,7 +71,6 @@ class GridView:
                 c.success += ok
                 self.done_keys.add(j.key)
                 self.walls[(j.condition, j.budget_s)].append(wall)
-        self.done_at_start = len(self.done_keys)
         self.t0 = self._last = time.monotonic()
         self._live: Any = None
 

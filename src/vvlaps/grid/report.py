@@ -29,7 +29,7 @@ from vvlaps.grid.aggregate import (
     wilson,
 )
 from vvlaps.grid.live import fmt_duration
-from vvlaps.grid.render import Image, Link, Section, Table, to_html, to_markdown
+from vvlaps.grid.markup import Image, Link, Section, Table, to_html, to_markdown
 from vvlaps.grid.store import ResultStore
 from vvlaps.io import atomic_path
 

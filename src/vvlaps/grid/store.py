@@ -236,9 +236,6 @@ class ResultStore:
             cur = self.db.execute(sql, values)
         return cur.rowcount == 1
 
-    def done_keys(self) -> set[str]:
-        return {r[0] for r in self.db.execute("SELECT episode_key FROM episodes")}
-
     def episodes(self, with_actions: bool = False) -> list[dict[str, Any]]:
         """Rows as dicts with JSON decoded (actions only when asked: they are the bulk of the file)."""
         cols = [c for c in EPISODE_COLUMNS if with_actions or c != "actions"]
@@ -256,9 +253,6 @@ class ResultStore:
         """episode key -> (success, wall time): what the progress view needs, without the bulky columns."""
         rows = self.db.execute("SELECT episode_key, success, wall_time_s FROM episodes")
         return {r[0]: (bool(r[1]), float(r[2])) for r in rows}
-
-    def count(self) -> int:
-        return self.db.execute("SELECT COUNT(*) FROM episodes").fetchone()[0]
 
     # ------------------------------------------------------------------ errors and runs
     def add_error(self, key: str, config_hash: str, job: dict[str, Any], error: str, run_id: int | None) -> None:
@@ -315,6 +309,3 @@ class ResultStore:
     def runs(self) -> list[dict[str, Any]]:
         rows = self.db.execute("SELECT * FROM runs ORDER BY run_id")
         return [{**dict(r), "in_flight": json.loads(r["in_flight"])} for r in rows]
-
-    def integrity(self) -> str:
-        return self.db.execute("PRAGMA integrity_check").fetchone()[0]

@@ -45,7 +45,7 @@ def _sim_key(job: EpisodeJob) -> tuple:
 
 def _simulator(job: EpisodeJob):
     from vvlaps.sim.gl import check_backend
-    from vvlaps.sim.suites import Protocol, get_task
+    from vvlaps.sim.suites import EvalProtocol, get_task
 
     spec = job.spec
     key = _sim_key(job)
@@ -54,7 +54,7 @@ def _simulator(job: EpisodeJob):
             _SIM.pop(old).close()
         task = get_task(job.suite, job.task_id, spec.limits)
         if spec.max_steps is not None:  # a smoke-test override of the protocol's step limit
-            task = dataclasses.replace(task, protocol=Protocol(max_steps=spec.max_steps))
+            task = dataclasses.replace(task, protocol=EvalProtocol(max_steps=spec.max_steps))
         check_backend()
         from vvlaps.sim.libero import LiberoSimulator
 

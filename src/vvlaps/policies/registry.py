@@ -32,11 +32,6 @@ def shipped_checkpoint(name: str = "compact_libero_object") -> Path:
     return Path(__file__).resolve().parent.parent / "assets" / name
 
 
-def shipped_names() -> list[str]:
-    root = shipped_checkpoint().parent
-    return sorted(p.name.removeprefix("compact_") for p in root.glob("compact_*") if (p / "config.json").is_file())
-
-
 def resolve_compact(rest: str) -> Path:
     """``""`` -> the default shipped checkpoint; a shipped name (e.g. ``libero_object_weak``); else a directory."""
     if not rest:

@@ -19,17 +19,13 @@ class LRU(Generic[K, V]):
     def __init__(self, max_entries: int, enabled: bool = True) -> None:
         self.max_entries, self.enabled = max_entries, enabled
         self._d: OrderedDict[K, V] = OrderedDict()
-        self.hits = self.misses = 0
 
     def get(self, key: K) -> V | None:
         if not self.enabled:
             return None
         v = self._d.get(key)
-        if v is None:
-            self.misses += 1
-            return None
-        self._d.move_to_end(key)
-        self.hits += 1
+        if v is not None:
+            self._d.move_to_end(key)
         return v
 
     def put(self, key: K, value: V) -> None:

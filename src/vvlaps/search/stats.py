@@ -49,7 +49,6 @@ class SearchResult:
 
     actions: np.ndarray
     solved: bool
-    root_child: int  # the root child whose chunk is executed (-1 when solved or when nothing was expanded)
     stats: SearchStats
     tree: Tree
 
@@ -81,15 +80,15 @@ class SearchResult:
         if solution is not None:
             stats.solved = True
             acts = np.concatenate(solution) if cfg.execute == "plan" else solution[0]
-            return cls(np.asarray(acts, np.float32), True, -1, stats, tree)
+            return cls(np.asarray(acts, np.float32), True, stats, tree)
         if len(kids) == 0:
-            return cls(np.zeros((0, 7), np.float32), False, -1, stats, tree)
+            return cls(np.zeros((0, 7), np.float32), False, stats, tree)
         visits = tree.visits[kids]
         if cfg.root_choice == "max" or visits.sum() <= 0:
             child = int(kids[int(np.argmax(visits))])
         else:
             child = int(rng.choice(kids, p=visits / visits.sum()))
-        return cls(tree.cand[0, tree.edge[child]][: tree.steps[child]].copy(), False, child, stats, tree)
+        return cls(tree.cand[0, tree.edge[child]][: tree.steps[child]].copy(), False, stats, tree)
 
 
 def value_spread(tree: Tree) -> dict[str, float | int | None]:

@@ -171,7 +171,6 @@ def read_scene(env) -> Scene:
         gripper_action=np.array(robot.gripper.current_action, dtype=np.float64),
         contacts=frozenset(touching_left & touching_right),
         local_aabbs={n: _local_aabb(model, data, g, index.bodies[n]) for n, g in index.geoms.items()},
-        joint_ranges={n: model.jnt_range[j].copy() for n, j in index.joints.items()},
         joint_axes={n: data.xaxis[j].copy() for n, j in index.joints.items()},
         joint_anchors={n: data.xanchor[j].copy() for n, j in index.joints.items()},
         joint_parts={n: _part_boxes(model, data, g) for n, g in index.joint_geoms.items()},

@@ -17,8 +17,11 @@ import numpy as np
 from vvlaps.errors import OutOfRangeError, UnknownSuiteError
 from vvlaps.sim.bddl import BddlProblem, read_bddl
 
-# Max control steps after the wait steps. "libero" is the standard LIBERO evaluation (as in openvla, lerobot's
-# `TASK_SUITE_MAX_STEPS`, the V-VLAPS paper); "vlaps" is what the public VLAPS code used.
+# Max control steps after the wait steps. "libero" is the de-facto standard LIBERO evaluation limit per suite,
+# as set in OpenVLA's evaluation script (github.com/openvla/openvla, experiments/robot/libero/run_libero_eval.py:
+# "longest training demo has 193 / 254 / 270 / 505 / 373 steps") and copied by openpi's examples/libero/main.py.
+# (LIBERO's own lifelong-learning evaluation, libero/configs/eval/default.yaml, uses 600 for every suite, and
+# lerobot's `TASK_SUITE_MAX_STEPS` gives libero_spatial 280.) "vlaps" is what the public VLAPS code used.
 MAX_STEPS: dict[str, dict[str, int]] = {
     "libero": {"libero_spatial": 220, "libero_object": 280, "libero_goal": 300, "libero_10": 520, "libero_90": 400},
     "vlaps": {"libero_spatial": 400, "libero_object": 400, "libero_goal": 600, "libero_10": 800, "libero_90": 800},
@@ -32,7 +35,7 @@ WAIT_ACTION = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float64)
 
 
 @dataclass(frozen=True)
-class Protocol:
+class EvalProtocol:
     """How an episode is run: settle for ``wait_steps``, then at most ``max_steps`` policy-controlled steps."""
 
     max_steps: int
@@ -40,7 +43,7 @@ class Protocol:
     wait_action: tuple[float, ...] = tuple(WAIT_ACTION.tolist())
 
     @classmethod
-    def for_suite(cls, suite: str, limits: StepLimits = "libero") -> Protocol:
+    def for_suite(cls, suite: str, limits: StepLimits = "libero") -> EvalProtocol:
         check_suite(suite)
         if limits not in MAX_STEPS:
             raise UnknownSuiteError(f"unknown step limits '{limits}'; choose one of: {', '.join(MAX_STEPS)}")
@@ -57,7 +60,7 @@ class TaskSpec:
     instruction: str
     bddl_file: str
     num_init_states: int
-    protocol: Protocol = field(compare=False)
+    protocol: EvalProtocol = field(compare=False)
 
     @property
     def key(self) -> str:
@@ -122,7 +125,7 @@ def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpe
         instruction=task.language,
         bddl_file=bddl,
         num_init_states=len(_init_states(suite, task_id)),
-        protocol=Protocol.for_suite(suite, limits),
+        protocol=EvalProtocol.for_suite(suite, limits),
     )
 
 

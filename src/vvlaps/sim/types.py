@@ -50,11 +50,6 @@ class Boxes:
     def __len__(self) -> int:
         return len(self.center)
 
-    def distance(self, point: np.ndarray) -> np.ndarray:
-        """float64[n]: Euclidean distance from ``point`` to each box (0 inside)."""
-        local = np.einsum("nji,nj->ni", self.rot, np.asarray(point)[None] - self.center)
-        return np.linalg.norm(np.maximum(np.abs(local) - self.half, 0.0), axis=1)
-
 
 @dataclass(frozen=True)
 class Scene:
@@ -72,7 +67,6 @@ class Scene:
         contacts: names of BDDL objects currently touching both fingers.
         local_aabbs: each object's colliding-geom box in its own body frame, float64[2, 3] (with the object's quat
             this is an oriented box: what a grasp yaw needs when a box is turned on the table).
-        joint_ranges: [low, high] of each articulated fixture joint, by joint name.
         joint_axes / joint_anchors: each such joint's world axis (unit) and a world point on it.
         joint_parts: world AABBs, float64[n, 2, 3], of the colliding geoms that the joint moves (a drawer's
             box and handle, a door's panel and handle, a knob's ridge), one row per geom.
@@ -94,7 +88,6 @@ class Scene:
     gripper_action: np.ndarray
     contacts: frozenset[str]
     local_aabbs: Mapping[str, np.ndarray] = field(default_factory=dict)
-    joint_ranges: Mapping[str, np.ndarray] = field(default_factory=dict)
     joint_axes: Mapping[str, np.ndarray] = field(default_factory=dict)
     joint_anchors: Mapping[str, np.ndarray] = field(default_factory=dict)
     joint_parts: Mapping[str, np.ndarray] = field(default_factory=dict)

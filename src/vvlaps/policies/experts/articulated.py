@@ -1,13 +1,15 @@
-"""Skills for articulated fixtures: pull a drawer open by its handle, push a drawer shut, turn the stove knob.
+"""Skills for drawers: pull one open by its handle, push one shut (the stove knob is `knob.py`, the door `door.py`).
 
-All of them read the fixture's joint (`Scene.joints`, `joint_axes`, `joint_parts`) and stop on the joint value
-that LIBERO's Open/Close/TurnOn predicates test, never on the env's success flag. Each grasp is checked (the
-fixture must touch both fingers) and lost or missed grasps are retried.
+Both read the drawer's joint (`Scene.joints`, `joint_axes`, `joint_parts`) and stop on the joint value that
+LIBERO's Open/Close predicates test, never on the env's success flag. The handle grasp is checked (the fixture
+must touch the fingers, or hold them apart) and a lost or missed grasp is retried.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import ClassVar
 
 import numpy as np
 
@@ -16,10 +18,8 @@ from vvlaps.policies.experts.grasps import closing_yaw, gripper_clearance
 from vvlaps.policies.experts.motion import (
     CLOSE,
     OPEN,
-    TILT,
     TOP_DOWN,
     axis_rotation,
-    reach_tilt,
     rotation_error,
     xy_dist,
     yawed,
@@ -50,27 +50,56 @@ def outermost_part(scene: Scene, joint: str, out: np.ndarray) -> np.ndarray:
     return centers[int(np.argmax(centers @ out))]
 
 
+class DrawerPhase(StrEnum):
+    """`OpenDrawer`'s phases, in the order one chunk may pass through them."""
+
+    REACH = "reach"  # turn the hand horizontal and line up in front of the handle
+    INSERT = "insert"  # forward onto the handle
+    CLOSE = "close"  # close on the bar, then check the grasp
+    PULL = "pull"  # pull along the opening direction until the joint passes the goal
+    RELEASE = "release"
+    RETREAT = "retreat"  # back out in front of the drawer ...
+    BACK_OFF = "back_off"  # (a retry: the same, then reach again)
+    UPRIGHT = "upright"  # ... and turn the hand back to top-down up in free space
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class DrawerNow:
+    """What `OpenDrawer` reads from one chunk's scene."""
+
+    scene: Scene
+    chunk_len: int
+    q: float  # the drawer's joint
+    handle: np.ndarray
+    out: np.ndarray  # horizontal unit vector the drawer opens along
+    mat: np.ndarray  # the grasp's hand orientation
+    held: bool
+
+
 @dataclass
 class OpenDrawer(Phased):
     """Grasp a drawer's handle horizontally and pull until the joint passes ``goal_q``.
 
     ``direction`` is the sign of q when opening (LIBERO's cabinets open toward negative q, along -axis).
     reach (rotate the hand to horizontal in front of the handle) → insert → close → check → pull → release →
-    retreat. The pull target runs a few cm ahead of the hand along the opening direction so that the
+    retreat → upright. The pull target runs a few cm ahead of the hand along the opening direction so that the
     drawer's 50 N·s/m damping is overcome steadily.
     """
 
+    phases: ClassVar[type[StrEnum]] = DrawerPhase
     joint: str = ""
     goal_q: float = -0.15
     direction: float = -1.0
     fixture: str = ""
     standoff: float = 0.10
     turn_rate: float = 0.7
-    roll: float | None = None
+    roll: float | None = None  # hand roll about the fingers; None: the one with most room, chosen at the start
     only_if_closed: bool = False  # skip when the drawer is already open enough (a prerequisite, not the goal)
-    closed_chunks: int = 0
-    extra_lead: float = 0.0  # grows while the pull stalls (see the pull phase)
-    last_q: float | None = None
+    closed_chunks: int = field(default=0, init=False)
+    extra_lead: float = field(default=0.0, init=False)  # grows while the pull stalls (see `on_pull`)
+    last_q: float | None = field(default=None, init=False)
 
     def _geometry(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         axis = scene.joint_axes[self.joint]
@@ -96,90 +125,125 @@ class OpenDrawer(Phased):
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
         q = scene.joints[self.joint]
-        first = self.phase == "reach" and self.chunks_in_phase == 1 and self.retries == 0
+        first = self.phase == DrawerPhase.REACH and self.chunks_in_phase == 1 and self.retries == 0
         if self.only_if_closed and first and (q - self.goal_q) * self.direction >= 0:
             # Already open (libero_10 starts it ~14 cm open). (Pulling it the last 2 cm to its stop would give a
             # bowl room to drop in, 11.1 cm instead of 9.1 cm, but the sideways handle grasp on the white cabinet
             # runs the wrist into the wine rack: not done.)
-            self.go("done")
+            self.go(DrawerPhase.DONE)
             return None
         handle, out, mat = self._geometry(scene)
-        eef = scene.eef_pos
         # Holding the bar: the fingers stop on it (~1.5 cm apart). Both-finger contact is too strict here: the
         # hand gives a little as the pads meet a rigid bar and one pad may lose contact while it still hooks it.
         held = self.fixture in scene.contacts or float(scene.gripper_qpos[0] - scene.gripper_qpos[1]) > 0.008
-        if self.phase == "reach":
-            # Rotate and line up in front of the handle, a little above it, then come down to its height.
-            pre = handle + out * self.standoff
-            far = np.linalg.norm(eef - pre) > 0.06
-            target = pre + np.array([0.0, 0.0, 0.04]) if far else pre
-            rot_ok = np.linalg.norm(mat - scene.eef_mat) < 0.25
-            # Lined up means across and in height; how far out along the drawer's axis matters little, since
-            # `insert` goes along it anyway (the OSC takes ~20 steps to settle the last 2 cm out there, seen).
-            d = eef - pre
-            along = float(d @ out)
-            lined_up = np.linalg.norm(d - along * out) < 0.012 and abs(along) < 0.02
-            if not far and rot_ok and lined_up:
-                self.go("insert")
-            else:
-                return self.move(scene, target, OPEN, mat, fine=not far)
-        if self.phase == "insert":
-            err = float(np.linalg.norm(eef - handle))
-            if err < 0.009:
-                self.go("close")
-                self.closed_chunks = 0
-            else:
-                return self.move(scene, handle, OPEN, mat, speed=1.0 if err > 0.04 else 0.6)
-        if self.phase == "close":
-            if self.closed_chunks * chunk_len >= 12:
-                self.go("pull") if held else self.retry()
-            else:
-                self.closed_chunks += 1
-                return self.move(scene, handle, CLOSE, mat)
-        if self.phase == "pull":
-            if (q - self.goal_q) * self.direction >= -0.004:  # it coasts the last few mm
-                self.go("release")
-            elif not held:
-                self.retry()
-            else:
-                self.chunks_in_phase = min(self.chunks_in_phase, 5)  # progress is measured by q, not time
-                # lead the handle by up to 5 cm, less near the goal: the drawer coasts ~3 cm after a full pull
-                lead = float(np.clip(abs(self.goal_q - q) - 0.015, 0.012, 0.05))
-                # ... but a 1.2 cm lead is about the OSC's steady-state error, and the grip site can sit ~1.5 cm
-                # out from the handle's centre: the hand can stop with the drawer a few mm short for good (seen:
-                # q = -0.120 for -0.13), or even drag it back shut (-0.134 -> -0.121 for -0.15). Lead further
-                # while q makes no progress. (Leading the hand instead pulls harder all along, and a drawer
-                # that coasts past -0.13 hangs over a bowl beside the cabinet: libero_goal 3 lost 3/10.)
-                stalled = self.last_q is not None and (q - self.last_q) * self.direction < 0.0005
-                self.extra_lead = min(self.extra_lead + 0.005, 0.03) if stalled else 0.0
-                self.last_q = float(q)
-                return self.move(scene, handle + out * (lead + self.extra_lead), CLOSE, mat, fine=False)
-        if self.phase == "release":
-            if scene.gripper_closure < 0.5:  # the pads are off the bar: back away while they finish opening
-                self.go("retreat")
-            else:
-                return self.move(scene, eef, OPEN, mat, fine=False)
-        if self.phase in ("retreat", "back_off"):
-            goal = handle + out * self.standoff + np.array([0.0, 0.0, 0.03])
-            if np.linalg.norm(eef - goal) < 0.04 and scene.gripper_closure < 0.05:
-                self.go("upright" if self.phase == "retreat" else "reach")
-            else:
-                return self.move(scene, goal, OPEN, mat, fine=False)
-        if self.phase == "upright":
-            # Turn the hand back to top-down up in free space: the next skill would otherwise turn it next to
-            # the open drawer, and the arm swings into the cabinet (seen).
-            goal = handle + out * self.standoff + np.array([0.0, 0.0, 0.12])
-            # (done within 0.4 rad: the next skill finishes the turn as it flies, up here in free space; waiting
-            # for 0.15 cost ~15 of libero_goal's 300 steps)
-            if np.linalg.norm(rotation_error(scene.eef_mat, TOP_DOWN)) < 0.15 and eef[2] > goal[2] - 0.04:
-                self.go("done")
-            else:
-                a = self.move(scene, goal, OPEN, TOP_DOWN, fine=False)
-                a[3:6] *= self.turn_rate  # a slow turn: a saturated 90° turn swings the arm about (seen)
-                return a
-        if self.phase in ("done", "failed"):
+        return self.run_phases(DrawerNow(scene, chunk_len, q, handle, out, mat, held))
+
+    def on_reach(self, now: DrawerNow) -> np.ndarray | None:
+        # Rotate and line up in front of the handle, a little above it, then come down to its height.
+        scene, eef, out = now.scene, now.scene.eef_pos, now.out
+        pre = now.handle + out * self.standoff
+        far = np.linalg.norm(eef - pre) > 0.06
+        target = pre + np.array([0.0, 0.0, 0.04]) if far else pre
+        rot_ok = np.linalg.norm(now.mat - scene.eef_mat) < 0.25
+        # Lined up means across and in height; how far out along the drawer's axis matters little, since
+        # `insert` goes along it anyway (the OSC takes ~20 steps to settle the last 2 cm out there, seen).
+        d = eef - pre
+        along = float(d @ out)
+        lined_up = np.linalg.norm(d - along * out) < 0.012 and abs(along) < 0.02
+        if not far and rot_ok and lined_up:
+            self.go(DrawerPhase.INSERT)
             return None
-        return self.move(scene, eef, OPEN, mat, fine=False)
+        return self.move(scene, target, OPEN, now.mat, fine=not far)
+
+    def on_insert(self, now: DrawerNow) -> np.ndarray | None:
+        err = float(np.linalg.norm(now.scene.eef_pos - now.handle))
+        if err < 0.009:
+            self.go(DrawerPhase.CLOSE)
+            self.closed_chunks = 0
+            return None
+        return self.move(now.scene, now.handle, OPEN, now.mat, speed=1.0 if err > 0.04 else 0.6)
+
+    def on_close(self, now: DrawerNow) -> np.ndarray | None:
+        if self.closed_chunks * now.chunk_len >= 12:
+            self.go(DrawerPhase.PULL) if now.held else self.retry()
+            return None
+        self.closed_chunks += 1
+        return self.move(now.scene, now.handle, CLOSE, now.mat)
+
+    def on_pull(self, now: DrawerNow) -> np.ndarray | None:
+        q = now.q
+        if (q - self.goal_q) * self.direction >= -0.004:  # it coasts the last few mm
+            self.go(DrawerPhase.RELEASE)
+            return None
+        if not now.held:
+            self.retry()
+            return None
+        self.chunks_in_phase = min(self.chunks_in_phase, 5)  # progress is measured by q, not time
+        # lead the handle by up to 5 cm, less near the goal: the drawer coasts ~3 cm after a full pull
+        lead = float(np.clip(abs(self.goal_q - q) - 0.015, 0.012, 0.05))
+        # ... but a 1.2 cm lead is about the OSC's steady-state error, and the grip site can sit ~1.5 cm out
+        # from the handle's centre: the hand can stop with the drawer a few mm short for good (seen: q = -0.120
+        # for -0.13), or even drag it back shut (-0.134 -> -0.121 for -0.15). Lead further while q makes no
+        # progress. (Leading the hand instead pulls harder all along, and a drawer that coasts past -0.13 hangs
+        # over a bowl beside the cabinet: libero_goal 3 lost 3/10.)
+        stalled = self.last_q is not None and (q - self.last_q) * self.direction < 0.0005
+        self.extra_lead = min(self.extra_lead + 0.005, 0.03) if stalled else 0.0
+        self.last_q = float(q)
+        return self.move(now.scene, now.handle + now.out * (lead + self.extra_lead), CLOSE, now.mat, fine=False)
+
+    def on_release(self, now: DrawerNow) -> np.ndarray | None:
+        if now.scene.gripper_closure < 0.5:  # the pads are off the bar: back away while they finish opening
+            self.go(DrawerPhase.RETREAT)
+            return None
+        return self.move(now.scene, now.scene.eef_pos, OPEN, now.mat, fine=False)
+
+    def on_retreat(self, now: DrawerNow) -> np.ndarray | None:
+        goal = now.handle + now.out * self.standoff + np.array([0.0, 0.0, 0.03])
+        if np.linalg.norm(now.scene.eef_pos - goal) < 0.04 and now.scene.gripper_closure < 0.05:
+            self.go(DrawerPhase.UPRIGHT if self.phase == DrawerPhase.RETREAT else DrawerPhase.REACH)
+            return None
+        return self.move(now.scene, goal, OPEN, now.mat, fine=False)
+
+    on_back_off = on_retreat  # then reach again
+
+    def on_upright(self, now: DrawerNow) -> np.ndarray | None:
+        # Turn the hand back to top-down up in free space: the next skill would otherwise turn it next to the
+        # open drawer, and the arm swings into the cabinet (seen).
+        scene = now.scene
+        goal = now.handle + now.out * self.standoff + np.array([0.0, 0.0, 0.12])
+        # (done within 0.4 rad: the next skill finishes the turn as it flies, up here in free space; waiting for
+        # 0.15 cost ~15 of libero_goal's 300 steps)
+        if np.linalg.norm(rotation_error(scene.eef_mat, TOP_DOWN)) < 0.15 and scene.eef_pos[2] > goal[2] - 0.04:
+            self.go(DrawerPhase.DONE)
+            return None
+        a = self.move(scene, goal, OPEN, TOP_DOWN, fine=False)
+        a[3:6] *= self.turn_rate  # a slow turn: a saturated 90° turn swings the arm about (seen)
+        return a
+
+    def idle(self, now: DrawerNow) -> np.ndarray:
+        return self.move(now.scene, now.scene.eef_pos, OPEN, now.mat, fine=False)
+
+
+class ShutPhase(StrEnum):
+    """`PushDrawer`'s phases, in the order one chunk may pass through them."""
+
+    REACH = "reach"  # fly over the push's start point
+    LOWER = "lower"  # down in front of the handle
+    PUSH = "push"
+    RETREAT = "retreat"  # shut: up and away
+    BACK_OFF = "back_off"  # (a retry: the same, then reach again)
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class ShutNow:
+    """What `PushDrawer` reads from one chunk's scene."""
+
+    scene: Scene
+    handle: np.ndarray  # the point pressed on
+    out: np.ndarray  # horizontal unit vector the drawer opens along
+    mat: np.ndarray
 
 
 @dataclass
@@ -190,6 +254,7 @@ class PushDrawer(Phased):
     the cabinet face (where the drawer above would be in their way).
     """
 
+    phases: ClassVar[type[StrEnum]] = ShutPhase
     joint: str = ""
     goal_q: float = 0.005
     direction: float = 1.0  # sign of q when closing
@@ -213,122 +278,39 @@ class PushDrawer(Phased):
         # along the push) otherwise meets the drawer above before the drawer is shut (seen at q = -0.06).
         push_dir = -out
         mat = axis_rotation(np.array([push_dir[1], -push_dir[0], 0.0]), self.lean) @ yawed(TOP_DOWN, yaw + np.pi / 2)
-        eef = scene.eef_pos
         handle = handle + np.array([0.0, 0.0, self.height])
-        start = handle + out * 0.05
-        if (q - self.goal_q) * self.direction >= 0 and self.phase not in ("retreat", "done"):
-            self.go("retreat")
-        if self.phase == "reach":
-            chunk = self.hover_over(scene, start + np.array([0.0, 0.0, self.approach_height]), mat)
-            if chunk is not None:
-                return chunk
-        if self.phase == "lower":
-            if abs(eef[2] - start[2]) < 0.01 and xy_dist(eef, start) < 0.012:
-                self.go("push")
-            else:
-                return self.move(scene, start, CLOSE, mat, speed=0.7)
-        if self.phase == "push":
-            self.chunks_in_phase = min(self.chunks_in_phase, 5) if self.chunks_in_phase < 15 else self.chunks_in_phase
-            return self.move(scene, handle - out * 0.04, CLOSE, mat, fine=False)
-        if self.phase in ("retreat", "back_off"):
-            goal = handle + out * 0.06 + np.array([0.0, 0.0, 0.08])
-            if np.linalg.norm(eef - goal) < 0.03:
-                self.go("done" if self.phase == "retreat" else "reach")
-            else:
-                return self.move(scene, goal, CLOSE, mat, fine=False)
-        if self.phase in ("done", "failed"):
+        if (q - self.goal_q) * self.direction >= 0 and self.phase not in (ShutPhase.RETREAT, ShutPhase.DONE):
+            self.go(ShutPhase.RETREAT)
+        return self.run_phases(ShutNow(scene, handle, out, mat))
+
+    def _start(self, now: ShutNow) -> np.ndarray:
+        return now.handle + now.out * 0.05
+
+    def on_reach(self, now: ShutNow) -> np.ndarray | None:
+        return self.hover_over(now.scene, self._start(now) + np.array([0.0, 0.0, self.approach_height]), now.mat)
+
+    def on_lower(self, now: ShutNow) -> np.ndarray | None:
+        eef, start = now.scene.eef_pos, self._start(now)
+        if abs(eef[2] - start[2]) < 0.01 and xy_dist(eef, start) < 0.012:
+            self.go(ShutPhase.PUSH)
             return None
-        return self.move(scene, eef, CLOSE, mat, fine=False)
+        return self.move(now.scene, start, CLOSE, now.mat, speed=0.7)
 
+    def on_push(self, now: ShutNow) -> np.ndarray:
+        self.chunks_in_phase = min(self.chunks_in_phase, 5) if self.chunks_in_phase < 15 else self.chunks_in_phase
+        return self.move(now.scene, now.handle - now.out * 0.04, CLOSE, now.mat, fine=False)
 
-@dataclass
-class TurnKnob(Phased):
-    """Grasp a rotary knob's ridge top-down and twist the hand until the knob's joint passes ``goal_q``.
-
-    The ridge is the knob's long bar; at q = 0 it lies along the fixture's x axis (LIBERO's flat stove), so its
-    direction is the fixture's x turned by q. The hand closes across it, centred on the knob's axis, so that
-    twisting the hand about its own axis turns the knob without dragging it.
-    """
-
-    joint: str = ""
-    fixture: str = ""
-    goal_q: float = 0.8
-    depth: float = 0.012  # grasp this far below the ridge top
-    twist: float = 0.0
-    closed_chunks: int = 0
-    base_yaw: float = 0.0
-
-    def _knob(self, scene: Scene) -> tuple[np.ndarray, float, float]:
-        parts = scene.joint_parts[self.joint]
-        anchor = scene.joint_anchors[self.joint]
-        top = float(parts[:, 1, 2].max())
-        q = scene.joints[self.joint]
-        w, x, y, z = scene.objects[self.fixture].quat
-        fixture_yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-        ridge_yaw = fixture_yaw + q  # the ridge's direction; close across it
-        return np.array([anchor[0], anchor[1], top - self.depth]), ridge_yaw, q
-
-    def _frame(self, scene: Scene, grasp: np.ndarray) -> np.ndarray:
-        # The knob sits ~0.33 m from the robot's base: lean the hand (see `reach_tilt`), and twist that leaned
-        # frame about world z, the knob's axis.
-        lean = reach_tilt(yawed(TOP_DOWN, self.base_yaw), scene.robot_base, grasp, *TILT)
-        c, s = np.cos(self.twist), np.sin(self.twist)
-        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ lean
-
-    def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
-        self.tick()
-        grasp, ridge_yaw, q = self._knob(scene)
-        if self.phase == "reach" and q >= self.goal_q:  # already on (libero_10 starts some stoves on)
-            self.go("done")
-        eef = scene.eef_pos
-        held = self.fixture in scene.contacts
-        if self.phase in ("reach", "descend", "close"):
-            # yaw 0 closes along world y, i.e. across a ridge along x: the hand's yaw equals the ridge's
-            self.base_yaw = ridge_yaw + np.pi * np.round(-ridge_yaw / np.pi)
-        mat = self._frame(scene, grasp)
-        above = grasp + np.array([0.0, 0.0, 0.08])
-        if self.phase == "reach":
-            if xy_dist(eef, above) < 0.008 and abs(eef[2] - above[2]) < 0.02:
-                self.go("descend")
-            else:
-                z = max(eef[2], above[2]) if xy_dist(eef, above) > 0.04 else above[2]
-                return self.move(scene, [above[0], above[1], z], OPEN, mat)
-        if self.phase == "descend":
-            if abs(eef[2] - grasp[2]) < 0.006 and xy_dist(eef, grasp) < 0.008:
-                self.go("close")
-                self.closed_chunks = 0
-            else:
-                return self.move(scene, grasp, OPEN, mat, speed=0.6)
-        if self.phase == "close":
-            if self.closed_chunks * chunk_len >= 12:
-                self.go("turn") if held else self.retry()
-            else:
-                self.closed_chunks += 1
-                return self.move(scene, grasp, CLOSE, mat)
-        if self.phase == "turn":
-            if q >= self.goal_q:
-                self.go("release")
-            elif not held:
-                self.twist = 0.0
-                self.retry()
-            else:
-                self.twist = min(self.twist + 0.3, self.goal_q + 0.4)  # lead the knob by a chunk's worth
-                mat = self._frame(scene, grasp)
-                return self.move(scene, grasp, CLOSE, mat)
-        if self.phase == "release":
-            if scene.gripper_closure < 0.05:
-                self.go("retreat")
-            else:
-                return self.move(scene, grasp, OPEN, mat)
-        if self.phase in ("retreat", "back_off"):
-            if eef[2] > above[2] - 0.01 and scene.gripper_closure < 0.05:
-                self.twist = 0.0
-                self.go("done" if self.phase == "retreat" else "reach")
-            else:
-                return self.move(scene, [eef[0], eef[1], above[2] + 0.02], OPEN, mat, fine=False)
-        if self.phase in ("done", "failed"):
+    def on_retreat(self, now: ShutNow) -> np.ndarray | None:
+        goal = now.handle + now.out * 0.06 + np.array([0.0, 0.0, 0.08])
+        if np.linalg.norm(now.scene.eef_pos - goal) < 0.03:
+            self.go(ShutPhase.DONE if self.phase == ShutPhase.RETREAT else ShutPhase.REACH)
             return None
-        return self.move(scene, eef, OPEN, mat, fine=False)
+        return self.move(now.scene, goal, CLOSE, now.mat, fine=False)
+
+    on_back_off = on_retreat  # then reach again
+
+    def idle(self, now: ShutNow) -> np.ndarray:
+        return self.move(now.scene, now.scene.eef_pos, CLOSE, now.mat, fine=False)
 
 
 def drawer_drop_point(
@@ -366,4 +348,12 @@ def drawer_drop_point(
     return across + out[:2] * along, float(center[2] - half[2])
 
 
-__all__ = ["OpenDrawer", "PushDrawer", "TurnKnob", "drawer_drop_point", "handle_frame", "outermost_part"]
+__all__ = [
+    "DrawerPhase",
+    "OpenDrawer",
+    "PushDrawer",
+    "ShutPhase",
+    "drawer_drop_point",
+    "handle_frame",
+    "outermost_part",
+]

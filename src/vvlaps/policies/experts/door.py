@@ -3,12 +3,39 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
+from typing import ClassVar
 
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
+
+
+class DoorPhase(StrEnum):
+    """`CloseDoor`'s phases, in the order one chunk may pass through them."""
+
+    REACH = "reach"  # fly over the push point
+    BACK_OFF = "back_off"  # (a retry: the same)
+    LOWER = "lower"
+    PUSH = "push"  # along the swing's tangent until the joint says shut
+    HOLD = "hold"  # stay against the door while it settles
+    RETREAT = "retreat"  # off the door; then check it is still shut
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class DoorNow:
+    """What `CloseDoor` reads from one chunk's scene."""
+
+    scene: Scene
+    point: np.ndarray  # where the hand pushes, on the door
+    tangent: np.ndarray  # horizontal unit vector of the swing there, 3-d
+    mat: np.ndarray
+    shut: bool
+    gentle: float  # speed factor near the stop
 
 
 @dataclass
@@ -20,6 +47,7 @@ class CloseDoor(Phased):
     Done when the joint passes ``goal_q`` (LIBERO's microwave is closed above -0.005 rad).
     """
 
+    phases: ClassVar[type[StrEnum]] = DoorPhase
     joint: str = ""
     goal_q: float = -0.002
     direction: float = 1.0  # sign of dq when closing
@@ -48,43 +76,48 @@ class CloseDoor(Phased):
         q = scene.joints[self.joint]
         point, tangent, yaw = self._push_point(scene)
         mat = yawed(TOP_DOWN, yaw)  # the fingers' broad side faces the push
-        eef = scene.eef_pos
         shut = (q - self.goal_q) * self.direction >= 0
-        if shut and self.phase not in ("hold", "retreat", "done"):
-            self.go("hold")
+        if shut and self.phase not in (DoorPhase.HOLD, DoorPhase.RETREAT, DoorPhase.DONE):
+            self.go(DoorPhase.HOLD)
         # Slow down over the last ~0.3 rad: a door swung shut at full speed hits its stop and bounces back open
         # (seen: +0.012 -> -0.007 rad on the microwave, and further with each harder re-push).
         gentle = float(np.clip(abs(q - self.goal_q) / 0.3, 0.3, 1.0))
-        if self.phase in ("reach", "back_off"):
-            chunk = self.hover_over(scene, point + np.array([0.0, 0.0, 0.1]), mat)
-            if chunk is not None:
-                return chunk
-        if self.phase == "lower":
-            if abs(eef[2] - point[2]) < 0.012:
-                self.go("push")
-            else:
-                return self.move(scene, point, CLOSE, mat, speed=0.7 * gentle)
-        if self.phase == "push":
-            self.chunks_in_phase = min(self.chunks_in_phase, 10)
-            target = point + np.append(tangent, 0.0) * 0.06
-            return self.move(scene, target, CLOSE, mat, speed=gentle, fine=False)
-        if self.phase == "hold":
-            # Stop dead against the door while it settles on its stop, so that a rebound meets the hand. A zero
-            # action, not a move to the hand's position: the servo's integral offset would press on, squeezing
-            # the door into its joint limit, and it springs open when the hand leaves (seen: +0.014 -> -0.018).
-            if self.chunks_in_phase > 2:
-                self.go("retreat")
-            return np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, CLOSE])
-        if self.phase == "retreat":
-            back = point - np.append(tangent, 0.0) * 0.05 + np.array([0.0, 0.0, 0.06])
-            if np.linalg.norm(eef - back) < 0.03:
-                # check the door once the hand is off it, and push again if it sprang open
-                self.go("done") if shut else self.retry()
-            else:
-                return self.move(scene, back, CLOSE, mat, fine=False)
-        if self.phase in ("done", "failed"):
+        return self.run_phases(DoorNow(scene, point, np.append(tangent, 0.0), mat, shut, gentle))
+
+    def on_reach(self, now: DoorNow) -> np.ndarray | None:
+        return self.hover_over(now.scene, now.point + np.array([0.0, 0.0, 0.1]), now.mat)
+
+    on_back_off = on_reach
+
+    def on_lower(self, now: DoorNow) -> np.ndarray | None:
+        if abs(now.scene.eef_pos[2] - now.point[2]) < 0.012:
+            self.go(DoorPhase.PUSH)
             return None
-        return self.move(scene, eef, CLOSE, mat, fine=False)
+        return self.move(now.scene, now.point, CLOSE, now.mat, speed=0.7 * now.gentle)
+
+    def on_push(self, now: DoorNow) -> np.ndarray:
+        self.chunks_in_phase = min(self.chunks_in_phase, 10)
+        target = now.point + now.tangent * 0.06
+        return self.move(now.scene, target, CLOSE, now.mat, speed=now.gentle, fine=False)
+
+    def on_hold(self, now: DoorNow) -> np.ndarray:
+        # Stop dead against the door while it settles on its stop, so that a rebound meets the hand. A zero
+        # action, not a move to the hand's position: the servo's integral offset would press on, squeezing the
+        # door into its joint limit, and it springs open when the hand leaves (seen: +0.014 -> -0.018).
+        if self.chunks_in_phase > 2:
+            self.go(DoorPhase.RETREAT)
+        return np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, CLOSE])
+
+    def on_retreat(self, now: DoorNow) -> np.ndarray | None:
+        back = now.point - now.tangent * 0.05 + np.array([0.0, 0.0, 0.06])
+        if np.linalg.norm(now.scene.eef_pos - back) < 0.03:
+            # check the door once the hand is off it, and push again if it sprang open
+            self.go(DoorPhase.DONE) if now.shut else self.retry()
+            return None
+        return self.move(now.scene, back, CLOSE, now.mat, fine=False)
+
+    def idle(self, now: DoorNow) -> np.ndarray:
+        return self.move(now.scene, now.scene.eef_pos, CLOSE, now.mat, fine=False)
 
 
-__all__ = ["CloseDoor"]
+__all__ = ["CloseDoor", "DoorPhase"]

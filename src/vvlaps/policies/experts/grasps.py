@@ -8,7 +8,7 @@ site's centre line along the closing direction (measured), which is why a grasp 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -156,7 +156,6 @@ class RimGrasp:
     n: int = 16
     avoid: tuple[float, ...] = ()  # local angles (rad) to stay away from (a mug's handle)
     local_angle: float | None = None
-    center_z: float = field(default=0.0)
     # Descend with the fingers half open (`HALF_OPEN`) when the open hand has less room than this at every rim
     # point: a bowl in a drawer leaves the open outer finger ≤ 2 mm from the drawer's wall (measured), and the
     # pads only need to straddle a ~5 mm wall.

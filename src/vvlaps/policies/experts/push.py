@@ -8,6 +8,8 @@ current push direction; the hand re-positions (up, over, down) whenever it falls
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import ClassVar
 
 import numpy as np
 
@@ -30,20 +32,47 @@ def disc_clearance(scene: Scene, center: np.ndarray, radius: float, exclude: set
     return best
 
 
+class PushPhase(StrEnum):
+    """`Push`'s phases, in the order one chunk may pass through them."""
+
+    REACH = "reach"  # over the contact point behind the object (again at each turn of the path)
+    BACK_OFF = "back_off"  # (a retry: the same)
+    LOWER = "lower"
+    PUSH = "push"  # toward the current waypoint, steering the push line through the object's centre
+    RETREAT = "retreat"  # in the region: up
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class PushNow:
+    """What `Push` reads from one chunk's scene."""
+
+    scene: Scene
+    pos: np.ndarray  # the object's origin
+    to_goal: np.ndarray  # xy from it to the current waypoint
+    direction: np.ndarray  # ... as a unit vector
+    radius: float  # the object's
+    contact: np.ndarray  # xy of the fingertips, just behind the object
+    z: float  # grip-site height while pushing
+    mat: np.ndarray
+
+
 @dataclass
 class Push(Phased):
     """Push ``obj`` until its origin is inside region ``target`` (a BDDL site), e.g. (On plate_1 <region>)."""
 
+    phases: ClassVar[type[StrEnum]] = PushPhase
     obj: str = ""
     target: str = ""
     margin: float = 0.012  # aim this far inside the region's edges
     height: float = 0.002  # fingertip height above the object's bottom (a plate's rim slopes down to the table)
     lead: float = 0.012  # push target this far past the contact point (the hand presses, not touches)
     lean: float = 0.45  # rad the hand leans toward the push
-    waypoints: list[np.ndarray] = field(default_factory=list)
-    leg: int = 0
-    turns: list[float] = field(default_factory=list)
     max_phase_chunks: int = 30
+    waypoints: list[np.ndarray] = field(default_factory=list, init=False)  # planned at the first chunk
+    leg: int = field(default=0, init=False)
+    turns: list[float] = field(default_factory=list, init=False)
 
     def _radius(self, scene: Scene) -> float:
         lo, hi = scene.aabbs[self.obj]
@@ -104,15 +133,14 @@ class Push(Phased):
         self.tick()
         if not self.waypoints:
             self._plan(scene)
-        eef = scene.eef_pos
         pos = scene.objects[self.obj].pos
         lo, _ = scene.aabbs[self.obj]
-        if self._in_region(scene) and self.phase not in ("retreat", "done"):
-            self.go("retreat")
+        if self._in_region(scene) and self.phase not in (PushPhase.RETREAT, PushPhase.DONE):
+            self.go(PushPhase.RETREAT)
         goal = self.waypoints[min(self.leg, len(self.waypoints) - 1)]
         if xy_dist(pos, goal) < 0.012 and self.leg < len(self.waypoints) - 1:
             self.leg += 1
-            self.go("reach")  # the path turns: go round to the other side
+            self.go(PushPhase.REACH)  # the path turns: go round to the other side
             goal = self.waypoints[self.leg]
         to_goal = goal - pos[:2]
         direction = to_goal / (np.linalg.norm(to_goal) + 1e-9)
@@ -120,42 +148,52 @@ class Push(Phased):
         contact = pos[:2] - direction * (radius + 0.012)  # fingertips just behind the object
         z = float(lo[2]) + self.height + 0.013  # grip site above the fingertips
         mat = self._frame(direction, self.turns[min(self.leg, len(self.turns) - 1)])
-        if self.phase in ("reach", "back_off"):
-            above = np.array([contact[0], contact[1], z + 0.08])
-            if xy_dist(eef, above) < 0.012:
-                self.go("lower")
-            else:
-                high = max(eef[2], above[2]) if xy_dist(eef, above) > 0.04 else above[2]
-                return self.move(scene, [above[0], above[1], high], CLOSE, mat)
-        if self.phase == "lower":
-            if abs(eef[2] - z) < 0.008:
-                self.go("push")
-            else:
-                return self.move(scene, [contact[0], contact[1], z], CLOSE, mat, speed=0.7)
-        if self.phase == "push":
-            # Out of line (the object turned or slid sideways): go round again.
-            behind = pos[:2] - eef[:2]
-            lateral = abs(behind[0] * direction[1] - behind[1] * direction[0])
-            if lateral > 0.025 or float(behind @ direction) < 0.0:
-                self.retry()
-            else:
-                self.chunks_in_phase = min(self.chunks_in_phase, 10)
-                remaining = float(np.linalg.norm(to_goal))
-                step = min(remaining + self.lead, 0.04)
-                # steer: aim the push line back through the object's centre
-                correction = (pos[:2] - direction * (radius + 0.012)) - eef[:2]
-                correction -= direction * float(correction @ direction)
-                tgt = eef[:2] + direction * step + correction
-                # (aim 5 mm low: the servo settles ~8 mm high, and the table stops the fingers anyway)
-                return self.move(scene, [tgt[0], tgt[1], z - 0.005], CLOSE, mat, speed=0.6, fine=False)
-        if self.phase == "retreat":
-            if eef[2] > z + 0.07:
-                self.go("done")
-            else:
-                return self.move(scene, [eef[0], eef[1], z + 0.1], CLOSE, mat, fine=False)
-        if self.phase in ("done", "failed"):
+        return self.run_phases(PushNow(scene, pos, to_goal, direction, radius, contact, z, mat))
+
+    def on_reach(self, now: PushNow) -> np.ndarray | None:
+        eef, contact = now.scene.eef_pos, now.contact
+        above = np.array([contact[0], contact[1], now.z + 0.08])
+        if xy_dist(eef, above) < 0.012:
+            self.go(PushPhase.LOWER)
             return None
-        return self.move(scene, eef, CLOSE, mat, fine=False)
+        high = max(eef[2], above[2]) if xy_dist(eef, above) > 0.04 else above[2]
+        return self.move(now.scene, [above[0], above[1], high], CLOSE, now.mat)
+
+    on_back_off = on_reach
+
+    def on_lower(self, now: PushNow) -> np.ndarray | None:
+        if abs(now.scene.eef_pos[2] - now.z) < 0.008:
+            self.go(PushPhase.PUSH)
+            return None
+        return self.move(now.scene, [now.contact[0], now.contact[1], now.z], CLOSE, now.mat, speed=0.7)
+
+    def on_push(self, now: PushNow) -> np.ndarray | None:
+        eef, pos, direction = now.scene.eef_pos, now.pos, now.direction
+        # Out of line (the object turned or slid sideways): go round again.
+        behind = pos[:2] - eef[:2]
+        lateral = abs(behind[0] * direction[1] - behind[1] * direction[0])
+        if lateral > 0.025 or float(behind @ direction) < 0.0:
+            self.retry()
+            return None
+        self.chunks_in_phase = min(self.chunks_in_phase, 10)
+        remaining = float(np.linalg.norm(now.to_goal))
+        step = min(remaining + self.lead, 0.04)
+        # steer: aim the push line back through the object's centre
+        correction = (pos[:2] - direction * (now.radius + 0.012)) - eef[:2]
+        correction -= direction * float(correction @ direction)
+        tgt = eef[:2] + direction * step + correction
+        # (aim 5 mm low: the servo settles ~8 mm high, and the table stops the fingers anyway)
+        return self.move(now.scene, [tgt[0], tgt[1], now.z - 0.005], CLOSE, now.mat, speed=0.6, fine=False)
+
+    def on_retreat(self, now: PushNow) -> np.ndarray | None:
+        eef = now.scene.eef_pos
+        if eef[2] > now.z + 0.07:
+            self.go(PushPhase.DONE)
+            return None
+        return self.move(now.scene, [eef[0], eef[1], now.z + 0.1], CLOSE, now.mat, fine=False)
+
+    def idle(self, now: PushNow) -> np.ndarray:
+        return self.move(now.scene, now.scene.eef_pos, CLOSE, now.mat, fine=False)
 
 
-__all__ = ["Push", "disc_clearance"]
+__all__ = ["Push", "PushPhase", "disc_clearance"]

@@ -6,10 +6,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from vvlaps.policies.experts.articulated import OpenDrawer, PushDrawer, TurnKnob, drawer_drop_point
+from vvlaps.policies.experts.articulated import OpenDrawer, PushDrawer, drawer_drop_point
 from vvlaps.policies.experts.basic import Settle
 from vvlaps.policies.experts.door import CloseDoor
 from vvlaps.policies.experts.grasps import BoxGrasp, MugGrasp, RimGrasp
+from vvlaps.policies.experts.knob import TurnKnob
 from vvlaps.policies.experts.motion import TILT
 from vvlaps.policies.experts.pick_place import PickPlace, PickPlaceParams
 from vvlaps.policies.experts.push import Push
@@ -53,8 +54,22 @@ def grasp_for(name: str):
     return BoxGrasp()
 
 
-def pick_place(obj: str, target: str, **overrides) -> PickPlace:
-    return PickPlace(obj=obj, target=target, params=table_params(**overrides), grasp=grasp_for(obj))
+def pick_place(
+    obj: str,
+    target: str,
+    relation: str = "on",
+    target_fn: Callable[[Scene], tuple[np.ndarray, float]] | None = None,
+    **overrides,
+) -> PickPlace:
+    """A table-top `PickPlace` with the grasp for ``obj``; ``overrides`` change `table_params`."""
+    return PickPlace(
+        obj=obj,
+        target=target,
+        params=table_params(**overrides),
+        grasp=grasp_for(obj),
+        target_fn=target_fn,
+        relation=relation,
+    )
 
 
 def plan_spatial(task: TaskSpec) -> list[Skill]:
@@ -85,8 +100,14 @@ def is_drawer_region(name: str) -> bool:
     return "cabinet" in name and any(name.endswith(f"_{lv}_region") for lv in LEVELS)
 
 
-def skills_for(pred: tuple[str, ...]) -> list[Skill]:
-    """The skills that make one BDDL goal predicate true."""
+def is_pushed(pred: tuple[str, ...]) -> bool:
+    """(On <plate> <region>): a 13.7 cm plate is too wide for the fingers, so it is pushed ("push the plate to
+    the front of the stove")."""
+    return pred[0] == "on" and "plate" in pred[1] and pred[2].endswith("_region")
+
+
+def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 0.0)) -> list[Skill]:
+    """The skills that make one BDDL goal predicate true (``place_offset``: see `PickPlaceParams`)."""
     kind = pred[0]
     if kind == "open" and is_drawer_region(pred[1]):
         fixture, joint = drawer_joint(pred[1])
@@ -103,17 +124,18 @@ def skills_for(pred: tuple[str, ...]) -> list[Skill]:
         # 21 cm hand no way down to its rim (measured: ≤ 2 mm of room at q = -0.15, 7-15 mm at -0.13 to -0.12).
         fixture, joint = drawer_joint(pred[2])
         obj, region = pred[1], pred[2]
-        place = pick_place(obj, region, release_on_stall=False, place_clearance=0.006)
-        place.relation = "in"
-        place.target_fn = lambda scene: drawer_drop_point(scene, region, joint, obj)
+
+        def drop_point(scene: Scene) -> tuple[np.ndarray, float]:
+            return drawer_drop_point(scene, region, joint, obj)
+
+        place = pick_place(
+            obj, region, "in", drop_point, release_on_stall=False, place_clearance=0.006, place_offset=place_offset
+        )
         return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True), place]
-    if kind == "on" and "plate" in pred[1] and pred[2].endswith("_region"):
-        # a 13.7 cm plate: too wide for the fingers, so it is pushed ("push the plate to the front of the stove")
+    if is_pushed(pred):
         return [Push(obj=pred[1], target=pred[2], max_retries=6)]
     if kind in ("on", "in"):
-        skill = pick_place(pred[1], pred[2])
-        skill.relation = kind
-        return [skill]
+        return [pick_place(pred[1], pred[2], kind, place_offset=place_offset)]
     raise ValueError(f"no skill for {pred}")
 
 
@@ -130,19 +152,28 @@ def plan_10(task: TaskSpec) -> list[Skill]:
     sit next to the knob), closing last (the drawer or door must stay open for the object that goes in)."""
     order = {"turnon": 0, "on": 1, "in": 1, "close": 2}
     preds = sorted(task.problem.goal, key=lambda p: order.get(p[0], 1))
+    offsets = shared_site_offsets(preds)
     skills: list[Skill] = [Settle()]
-    for pred in preds:
-        skills.extend(skills_for(pred))
-    # Two objects on one site (both moka pots on the burner): side by side along x, not on the same spot.
-    shared = [
-        s for s in skills if isinstance(s, PickPlace) and s.target.endswith("_region") and "basket" not in s.target
-    ]
-    targets = [s.target for s in shared]
-    for s in shared:
-        if targets.count(s.target) > 1:
-            k, n = [t for t in shared if t.target == s.target].index(s), targets.count(s.target)
-            s.params.place_offset = (0.045 * (2 * k - (n - 1)), 0.0)
+    for i, pred in enumerate(preds):
+        skills.extend(skills_for(pred, offsets.get(i, (0.0, 0.0))))
     return skills
+
+
+def shared_site_offsets(preds: list[tuple[str, ...]]) -> dict[int, tuple[float, float]]:
+    """Two objects picked onto one site (both moka pots on the burner): side by side along x, 4.5 cm apart,
+    not on the same spot. Index in ``preds`` -> place offset."""
+    picked = [
+        i
+        for i, p in enumerate(preds)
+        if p[0] in ("on", "in") and not is_pushed(p) and p[2].endswith("_region") and "basket" not in p[2]
+    ]
+    offsets = {}
+    for i in picked:
+        same = [j for j in picked if preds[j][2] == preds[i][2]]
+        if len(same) > 1:
+            k, n = same.index(i), len(same)
+            offsets[i] = (0.045 * (2 * k - (n - 1)), 0.0)
+    return offsets
 
 
 __all__ = ["plan_10", "plan_goal", "plan_spatial", "skills_for"]
