@@ -155,9 +155,11 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
     )
     library = lib_fp = None
     if planned:
-        from vvlaps.search.library import ChunkLibrary
+        from vvlaps.search.library import NAMED_LIBRARIES, ChunkLibrary, named_library_path
 
-        library = str(Path(cfg.library or default_library(policy)).resolve())
+        name = cfg.library or default_library(policy)
+        named = name in NAMED_LIBRARIES and not Path(name).exists()
+        library = str(named_library_path(name) if named else Path(name).resolve())
         ChunkLibrary.load(library)  # a broken library fails here, not in every worker
         lib_fp = fingerprint(Path(library).with_suffix(".npy"))
     value_heads: dict[str, dict[str, str]] = {}
