@@ -161,6 +161,15 @@ PRESETS: dict[str, SearchConfig] = {
     "reference": SearchConfig(use_caches=False, render_every_step=True),
     # Tiny searches for tests and `make demo`.
     "debug": SearchConfig(iterations=20, rollout_steps=60, max_depth=10),
+    # The value-guided options one at a time (docs/design.md, "Value-guided search"); all need a value head.
+    "truncated": SearchConfig(leaf_eval="truncated", rollout_horizon=100),
+    "value-ordered": SearchConfig(expansion="all"),
+    "pruned": SearchConfig(expansion="all", prune_top_k=5),
+    "cutoff": SearchConfig(cutoff=0.05, cutoff_patience=5),
+    "reuse": SearchConfig(reuse_tree=True),
+    # Provisional combination (value-ordered expansion, truncated rollouts, tree reuse), to be confirmed or
+    # replaced by the random-reset validation described in docs/design.md; never chosen on evaluation episodes.
+    "vvlaps-plus": SearchConfig(expansion="all", leaf_eval="truncated", rollout_horizon=100, reuse_tree=True),
 }
 
 
