@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.vvlaps-installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench assets install clean
+.PHONY: demo test test-fast lint bench assets install clean
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "vvlaps needs Python >= 3.11; set PYTHON=python3.11")'
@@ -29,6 +29,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest -q
+
+# The tests that need no LIBERO env and no long setup (the search on tests/fakes/bandit.py, tree, sampler, suites,
+# errors): under 30 s. `make test` runs these and the `sim` and `slow` ones.
+test-fast: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/python -m pytest -q -m "not sim and not slow"
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/sim_throughput.py

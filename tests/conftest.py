@@ -1,4 +1,5 @@
-"""Shared fixtures. Every test runs the real LIBERO simulator; envs are built once per module (~5 s each)."""
+"""Shared fixtures. Tests marked ``sim`` run the real LIBERO simulator (envs built once per module, ~5 s each);
+the others, and the search on the fake world of tests/fakes/bandit.py, run without it (`make test-fast`)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,15 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import pytest
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """`make test-fast` deselects ``sim``: a test that reaches the simulator fixture without the mark is an error."""
+    unmarked = [
+        i.nodeid for i in items if "object_sim" in getattr(i, "fixturenames", ()) and not i.get_closest_marker("sim")
+    ]
+    if unmarked:
+        raise pytest.UsageError(f"mark these tests @pytest.mark.sim (they use object_sim): {', '.join(unmarked)}")
 
 
 @pytest.fixture(scope="module")

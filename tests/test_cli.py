@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import imageio.v2 as imageio
+import pytest
 
 from test_errors import vvlaps
 
@@ -18,6 +19,7 @@ def test_tasks_lists_every_suite():
     assert "open the middle drawer of the cabinet" in one.stdout and "libero_object" not in one.stdout
 
 
+@pytest.mark.sim
 def test_run_writes_video_and_result(tmp_path):
     video, out = tmp_path / "ep.mp4", tmp_path / "ep.json"
     proc = vvlaps(
@@ -49,6 +51,7 @@ def test_run_writes_video_and_result(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.json", "ep.mp4"]
 
 
+@pytest.mark.sim
 def test_experts_eval_table_and_json(tmp_path):
     out = tmp_path / "experts.json"
     proc = vvlaps(
@@ -71,6 +74,7 @@ def test_experts_eval_table_and_json(tmp_path):
     assert rec["success_rate"] == 1.0 and rec["tasks"][0]["episodes"] == 2 and not rec["random_reset"]
 
 
+@pytest.mark.sim
 def test_eval_policy_on_random_resets_for_validation(tmp_path):
     out = tmp_path / "val.json"
     proc = vvlaps(

@@ -39,6 +39,8 @@ def _cfg(steps: int, **kw) -> TrainConfig:
     return TrainConfig(steps=steps, batch_size=16, lr=3e-3, warmup_steps=5, shift_pixels=2, seed=0, **kw)
 
 
+@pytest.mark.slow
+@pytest.mark.sim
 def test_training_lowers_the_loss_and_round_trips(tiny_data, tmp_path, object_sim):
     record = train_policy([str(tiny_data)], tmp_path / "ck", TINY, _cfg(120), progress=False, log_every=10)
     losses = [h["loss"] for h in record["history"]]
@@ -70,6 +72,7 @@ def test_training_lowers_the_loss_and_round_trips(tiny_data, tmp_path, object_si
     assert size < 20e6
 
 
+@pytest.mark.sim
 def test_resume_equals_an_uninterrupted_run(tiny_data, tmp_path):
     full = train_policy([str(tiny_data)], tmp_path / "full", TINY, _cfg(30), progress=False, log_every=10)
     first = train_policy(
@@ -89,6 +92,7 @@ def test_resume_equals_an_uninterrupted_run(tiny_data, tmp_path):
     assert resumed["steps_done"] == full["steps_done"] == 30
 
 
+@pytest.mark.sim
 def test_bad_checkpoints_fail_in_one_line(tiny_data, tmp_path):
     ck = tmp_path / "ck"
     train_policy([str(tiny_data)], ck, TINY, _cfg(2), progress=False)
@@ -118,6 +122,7 @@ def test_bad_checkpoints_fail_in_one_line(tiny_data, tmp_path):
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "no compact-VLA checkpoint" in proc.stderr
 
 
+@pytest.mark.slow
 def test_instruction_encoder_loads_offline(tmp_path):
     """all-MiniLM-L6-v2 comes from the PyPI package, with the hub switched off and an empty cache."""
     code = (

@@ -23,6 +23,7 @@ def demo_file(tmp_path_factory):
     return out
 
 
+@pytest.mark.sim
 def test_generated_file_has_libero_layout(demo_file):
     with h5py.File(demo_file, "r") as f:
         data = f["data"]
@@ -46,6 +47,7 @@ def test_generated_file_has_libero_layout(demo_file):
         assert len(seeds) == 2, "each demo comes from its own random reset"
 
 
+@pytest.mark.sim
 def test_demo_replays_in_the_simulator(demo_file, object_sim):
     """The recorded actions, replayed from the recorded first state, reach success: the data is consistent."""
     with DemoFile(demo_file) as f:
@@ -92,6 +94,7 @@ def test_reader_handles_an_official_single_task_file(tmp_path):
     np.testing.assert_array_equal(policy_view(back.obs["agentview_rgb"])[0], demo.obs["agentview_rgb"][0][::-1, ::-1])
 
 
+@pytest.mark.sim
 def test_generation_resumes_from_its_shards(tmp_path):
     out = tmp_path / "d.hdf5"
     parts = tmp_path / "d.hdf5.parts"

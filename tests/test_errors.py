@@ -49,6 +49,7 @@ def test_task_and_init_state_out_of_range(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize(
     "env",
     [
@@ -66,6 +67,7 @@ def test_no_usable_opengl(tmp_path, env):
     assert list(tmp_path.iterdir()) == [], "no temporary files left behind"
 
 
+@pytest.mark.sim
 def test_stepping_a_finished_episode(object_sim):
     sim = object_sim
     short = dataclasses.replace(sim.task, protocol=Protocol(max_steps=6))
@@ -82,6 +84,7 @@ def test_stepping_a_finished_episode(object_sim):
         sim.task = dataclasses.replace(short, protocol=Protocol.for_suite("libero_object"))
 
 
+@pytest.mark.sim
 def test_bad_actions_and_foreign_states(object_sim):
     sim = object_sim
     state = sim.reset(0)

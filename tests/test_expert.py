@@ -12,6 +12,7 @@ from vvlaps.policies.experts import ScriptedExpert
 from vvlaps.sim import get_task
 
 
+@pytest.mark.sim
 def test_expert_is_a_policy_without_readout(object_sim):
     expert = ScriptedExpert(object_sim.task)
     assert isinstance(expert, Policy)
@@ -22,6 +23,7 @@ def test_expert_is_a_policy_without_readout(object_sim):
     assert np.all(np.abs(out.chunks) <= 1.0)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize(("task_id", "init_state"), [(0, 0), (6, 7), (7, 4)])  # soup, butter (flat), milk (tall)
 def test_expert_solves_libero_object(task_id, init_state):
     from vvlaps.sim import make_simulator
@@ -36,6 +38,7 @@ def test_expert_solves_libero_object(task_id, init_state):
         sim.close()
 
 
+@pytest.mark.sim
 def test_grasp_check_and_retry(object_sim):
     """Pull the object out of the closing fingers: the grasp check must notice, re-open and try again."""
     sim, expert = object_sim, ScriptedExpert(object_sim.task)
@@ -60,6 +63,7 @@ def test_grasp_check_and_retry(object_sim):
     assert sim.success, "after the retry the object still ends in the basket"
 
 
+@pytest.mark.sim
 def test_noisy_expert_is_seeded(object_sim):
     runs = [run_episode(object_sim, ScriptedExpert(object_sim.task, action_noise=0.1), 1, seed=s) for s in (3, 3, 4)]
     assert runs[0].actions == runs[1].actions, "same seed, same actions"

@@ -22,6 +22,7 @@ CASES = [
 ]
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize(("suite", "task_id", "init_state"), CASES)
 def test_expert_solves(suite, task_id, init_state):
     from vvlaps.sim import make_simulator
@@ -44,6 +45,7 @@ def test_planners_cover_every_task():
             assert skills and all(callable(s) for s in skills)
 
 
+@pytest.mark.sim
 def test_rim_grasp_retries_after_a_miss():
     """Pull the bowl away while the fingers close: the grasp check must notice, re-open and try again."""
     from vvlaps.sim import make_simulator
@@ -73,6 +75,7 @@ def test_rim_grasp_retries_after_a_miss():
         sim.close()
 
 
+@pytest.mark.sim
 def test_expert_is_deterministic():
     from vvlaps.sim import make_simulator
 

@@ -24,6 +24,9 @@ import pytest
 from conftest import make_tiny_policy
 from vvlaps.cli import build_parser, main
 
+# The grid's own tests: its runs build envs in worker processes; the config-only one shares their artifacts.
+pytestmark = pytest.mark.sim
+
 LIBRARY = "vlaps-public"  # shipped in the package
 SECTIONS = (
     "Success by suite, condition and budget",
@@ -156,6 +159,7 @@ def _running(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_sigkill_mid_run_then_resume_loses_only_in_flight_episodes(art, tmp_path):
     db = tmp_path / "kill.sqlite"
     args = _grid_args(db, art, "--conditions", "vla", "--tasks", "0", "--init-states", "0-9", "--max-steps", "20")
@@ -196,6 +200,7 @@ def test_sigkill_mid_run_then_resume_loses_only_in_flight_episodes(art, tmp_path
     assert [s for (s,) in _sql(db, "SELECT status FROM runs ORDER BY run_id")] == ["lost", "finished"]
 
 
+@pytest.mark.slow
 def test_three_condition_grid_then_report_with_every_section(art, tmp_path, capsys):
     from vvlaps.grid.aggregate import fmt_rate
     from vvlaps.grid.store import ResultStore, decode_actions
@@ -292,6 +297,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     assert roots and spread["root"]["n"] == len(roots) and spread["root"]["max"] == pytest.approx(max(roots))
 
 
+@pytest.mark.slow
 def test_failed_episodes_are_recorded_retried_and_run_by_the_next_invocation(art, tmp_path, capsys):
     db = tmp_path / "fail.sqlite"
     args = _grid_args(
@@ -317,6 +323,7 @@ def test_failed_episodes_are_recorded_retried_and_run_by_the_next_invocation(art
     assert "2/2 done" in status and "failed: vla" not in status  # errors fixed by a later run are not shown
 
 
+@pytest.mark.slow
 def test_seeded_grid_gives_the_same_rows_on_local_and_ray(art, tmp_path):
     if importlib.util.find_spec("ray") is None:
         pytest.fail("Ray is not installed: pip install -e '.[ray]' (this test must run, not skip)")

@@ -193,6 +193,7 @@ def direct_readout(model, images, window=1) -> np.ndarray:
 # ------------------------------------------------------------------------------------------- attributes, cameras
 
 
+@pytest.mark.slow
 def test_policy_attributes_and_cameras(policy, ckpt):
     assert isinstance(policy, Policy)
     assert policy.cameras == (CameraSpec(AGENTVIEW, 256, 256), CameraSpec(WRIST, 128, 128))
@@ -202,6 +203,7 @@ def test_policy_attributes_and_cameras(policy, ckpt):
     assert policy.render_mode == "exact"
 
 
+@pytest.mark.sim
 def test_cameras_and_window_follow_the_example_batch(tmp_path, base_obs, object_task):
     from vvlaps.policies.octo import make_octo_policy
 
@@ -222,6 +224,7 @@ def test_cameras_and_window_follow_the_example_batch(tmp_path, base_obs, object_
         make_octo_policy(str(path), object_task)
 
 
+@pytest.mark.sim
 def test_real_simulator_renders_the_declared_sizes_and_steps_the_chunk(object_sim, policy, object_task):
     object_sim.reset(0)
     obs = object_sim.observe(policy.cameras)
@@ -236,6 +239,7 @@ def test_real_simulator_renders_the_declared_sizes_and_steps_the_chunk(object_si
 # ------------------------------------------------------------------------------------------------ pre-processing
 
 
+@pytest.mark.sim
 def test_images_are_fed_as_given_and_not_rotated_again(policy, base_obs):
     obs = random_obs(base_obs, 1)
     got = policy.act([obs], INSTRUCTION).readouts
@@ -245,6 +249,7 @@ def test_images_are_fed_as_given_and_not_rotated_again(policy, base_obs):
     assert np.abs(got - direct_readout(policy.model, rotated)).max() > 1e-3
 
 
+@pytest.mark.sim
 def test_images_of_other_sizes_are_resized_with_lanczos(policy, base_obs, fake_octo):
     obs = random_obs(base_obs, 2, sizes={AGENTVIEW: (256, 256), WRIST: (256, 256)})  # wrist rendered at 256
     got = policy.act([obs], INSTRUCTION).readouts
@@ -288,6 +293,7 @@ def test_unnormalize_applies_mean_std_only_where_masked():
     np.testing.assert_array_equal(out[:, 6], a[:, 6])
 
 
+@pytest.mark.sim
 def test_unnormalization_and_gripper_end_to_end(ckpt, object_task, base_obs):
     from vvlaps.policies.octo import make_octo_policy
 
@@ -305,6 +311,7 @@ def test_unnormalization_and_gripper_end_to_end(ckpt, object_task, base_obs):
 # ------------------------------------------------------------------------------------------- readout, batching
 
 
+@pytest.mark.sim
 def test_readout_is_the_mean_over_readout_tokens_at_the_last_window_step(tmp_path, base_obs, object_task):
     from vvlaps.policies.octo import make_octo_policy
 
@@ -322,6 +329,7 @@ def test_readout_is_the_mean_over_readout_tokens_at_the_last_window_step(tmp_pat
         assert np.abs(got - wrong).max() > 1e-3
 
 
+@pytest.mark.sim
 def test_batches_equal_one_at_a_time_through_bucket_padding(policy, base_obs):
     from vvlaps.policies.octo import forward
     from vvlaps.policies.octo.policy import OctoPolicy
@@ -341,6 +349,7 @@ def test_batches_equal_one_at_a_time_through_bucket_padding(policy, base_obs):
     assert (p.bucket_for(1), p.bucket_for(2), p.bucket_for(4)) == (1, 4, 4)
 
 
+@pytest.mark.sim
 def test_deterministic_per_seed(policy, ckpt, object_task, base_obs):
     from vvlaps.policies.octo import make_octo_policy
 
@@ -362,6 +371,7 @@ def test_deterministic_per_seed(policy, ckpt, object_task, base_obs):
 # ------------------------------------------------------------------------------------------------------ errors
 
 
+@pytest.mark.slow
 def test_stats_key_is_chosen_per_suite_and_missing_keys_are_listed(tmp_path, object_task):
     from vvlaps.policies.octo import make_octo_policy
 
@@ -382,6 +392,7 @@ def test_stats_key_is_chosen_per_suite_and_missing_keys_are_listed(tmp_path, obj
     assert make_octo_policy(str(flat), get_task("libero_goal", 0)).stats_key == "action"
 
 
+@pytest.mark.slow
 def test_checkpoint_spec_and_path_errors(ckpt, tmp_path, object_task, policy):
     from vvlaps.policies.octo import make_octo_policy, parse_spec
 
@@ -428,6 +439,7 @@ def test_cli_without_octo_says_how_to_install():
     assert "not on PyPI" in proc.stderr and "does not exist" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_cli_with_octo_and_a_wrong_path_says_the_path_is_wrong():
     import os
 

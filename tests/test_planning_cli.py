@@ -11,6 +11,8 @@ from test_errors import assert_one_line_error, vvlaps
 from vvlaps.policies.compact import save_checkpoint
 from vvlaps.value import ValueHead, save_value_head
 
+pytestmark = pytest.mark.sim  # every test here runs the LIBERO simulator
+
 
 @pytest.fixture(scope="module")
 def assets(tmp_path_factory, public_library):
@@ -45,6 +47,7 @@ def _run(vla, out, *extra):
     )
 
 
+@pytest.mark.slow
 def test_vlaps_episode_record_and_determinism(assets, tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     for out in (a, b):

@@ -8,6 +8,8 @@ import pytest
 
 from vvlaps.sim import AGENTVIEW, WRIST, CameraSpec, make_simulator
 
+pytestmark = pytest.mark.sim  # every test here runs the LIBERO simulator
+
 
 @pytest.fixture(scope="module")
 def libero_env():

@@ -10,6 +10,8 @@ import pytest
 from vvlaps.sim import SUITES, make_simulator
 from vvlaps.sim.replay import replay, replay_in_fresh_process
 
+pytestmark = pytest.mark.sim  # every test here runs the LIBERO simulator
+
 
 def _chunks(seed: int) -> list[np.ndarray]:
     """Three chunks with rotation deltas, then three with rotation exactly zero (OSC keeps its old goal then)."""

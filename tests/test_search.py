@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import signal
-import threading
 import time
 
 import numpy as np
@@ -22,6 +21,8 @@ from vvlaps.search.pool import InProcessPool, ProcessPool
 from vvlaps.search.tree import UNEXPANDED
 from vvlaps.sim import Protocol
 from vvlaps.value import ValueHead
+
+pytestmark = pytest.mark.sim  # every test here runs the LIBERO simulator
 
 CFG = SearchConfig(iterations=25, rollout_steps=24)
 
@@ -42,13 +43,44 @@ def setup(object_sim):
     return sim, policy, easy
 
 
-def _search(sim, policy, library, state, cfg=CFG, seed=0, value_fn=None, caches=None, pool=None, budget=120.0):
+def _search(
+    sim, policy, library, state, cfg=CFG, seed=0, value_fn=None, caches=None, pool=None, budget=900.0, deadline=None
+):
+    """One search; by default it ends by its iterations (or a success), the budget only bounds a hang."""
     sim.restore(state)
     obs = sim.observe(policy.cameras)
     mcts = MCTS(policy, library, cfg, pool or InProcessPool(sim), value_fn=value_fn, seed=seed, caches=caches)
-    res = mcts.search(state, obs, sim.task.instruction, time.perf_counter() + budget)
+    deadline = time.perf_counter() + budget if deadline is None else deadline
+    res = mcts.search(state, obs, sim.task.instruction, deadline)
     sim.restore(state)
     return res
+
+
+class Watched:
+    """A real pool, passed through, that notes when each request is submitted and to which worker, and can act
+    right after a submission: the tests' events, instead of sleeps and wall-clock bounds."""
+
+    def __init__(self, pool, after_submit=None) -> None:
+        self.pool, self.size, self.after_submit = pool, pool.size, after_submit
+        self.submitted: list[tuple[float, int]] = []  # (time.perf_counter() at submission, slot)
+
+    def submit(self, slot, req) -> None:
+        self.submitted.append((time.perf_counter(), slot))
+        self.pool.submit(slot, req)
+        if self.after_submit is not None:
+            self.after_submit(slot)
+
+    def poll(self, timeout=0.0):
+        return self.pool.poll(timeout)
+
+    def restart(self, slot) -> None:
+        self.pool.restart(slot)
+
+    def warm_up(self, *args, **kwargs) -> None:
+        self.pool.warm_up(*args, **kwargs)
+
+    def close(self) -> None:
+        self.pool.close()
 
 
 def test_finds_a_simulated_success_and_the_plan_replays(setup, public_library):
@@ -83,6 +115,7 @@ def test_terminal_children_are_never_expanded(setup, public_library):
     assert tree.visits[0] == 15 and tree.visits[1 : tree.size].sum() == 15
 
 
+@pytest.mark.slow
 def test_same_seed_same_search(setup, public_library):
     sim, policy, _easy = setup
     root = sim.reset(2)
@@ -94,6 +127,7 @@ def test_same_seed_same_search(setup, public_library):
     assert a.stats.sim_steps == b.stats.sim_steps and not a.solved
 
 
+@pytest.mark.slow
 def test_caches_are_exact(setup, public_library):
     sim, policy, _ = setup
     root = sim.reset(3)
@@ -114,11 +148,14 @@ def test_budget_is_respected_inside_rollouts(setup, public_library):
     sim, policy, _ = setup
     root = sim.reset(1)
     cfg = SearchConfig(iterations=300, rollout_steps=300)  # far more than the budget allows
-    t0 = time.perf_counter()
-    res = _search(sim, policy, public_library, root, cfg=cfg, budget=3.0)
-    wall = time.perf_counter() - t0
+    pool = Watched(InProcessPool(sim))
+    deadline = time.perf_counter() + 3.0
+    res = _search(sim, policy, public_library, root, cfg=cfg, pool=pool, deadline=deadline)
     assert res.stats.timed_out and not res.solved
-    assert wall < 3.0 + 1.5, f"stopped {wall - 3:.2f} s late"
+    # The scheduler checks the clock before every pass; one pass submits at most two chunks per worker (one for
+    # an iteration it starts, one for a reply it advances). Counted, not timed: the bound holds on a busy machine.
+    late = [t for t, _ in pool.submitted if t >= deadline]
+    assert len(pool.submitted) > len(late) and len(late) <= 2 * pool.size, f"{len(late)} chunks after the deadline"
     assert res.stats.abandoned >= 1, "the rollout in flight was cut"
 
 
@@ -144,25 +181,27 @@ def test_value_term_and_nan_guard(setup, public_library):
         get_preset("papr")
 
 
+@pytest.mark.slow
 def test_two_workers_and_a_dead_worker(setup, public_library):
     sim, policy, _ = setup
     root = sim.reset(4)
-    pool = ProcessPool(sim.task, 2, render=sim.render_mode)
+    workers = ProcessPool(sim.task, 2, render=sim.render_mode)
+    killed = []
+
+    def kill_worker_0(slot: int) -> None:
+        # Its third request: worker 0 has built its env and answered twice; it dies with this one in flight.
+        if slot == 0 and not killed and [s for _, s in pool.submitted].count(0) == 3:
+            os.kill(workers.pids[0], signal.SIGKILL)
+            killed.append(len(pool.submitted))
+
+    pool = Watched(workers, after_submit=kill_worker_0)
     try:
-        killed = []
-
-        def kill_one() -> None:
-            time.sleep(20.0)  # workers build their envs first (~10 s)
-            os.kill(pool.pids[0], signal.SIGKILL)
-            killed.append(True)
-
-        threading.Thread(target=kill_one, daemon=True).start()
-        res = _search(
-            sim, policy, public_library, root, cfg=CFG.replace(iterations=60, rollout_steps=40), pool=pool, budget=180.0
-        )
-        assert killed, "the search outlived the kill"
-        assert res.stats.worker_restarts >= 1 and pool.restarts >= 1
+        cfg = CFG.replace(iterations=60, rollout_steps=40)
+        res = _search(sim, policy, public_library, root, cfg=cfg, pool=pool)
+        assert killed, "worker 0 never got its third request"
+        assert res.stats.worker_restarts >= 1 and workers.restarts >= 1
+        assert res.stats.abandoned >= 1, "the iteration waiting on the dead worker was abandoned"
         assert res.stats.iterations + res.stats.abandoned >= 60 or res.solved
         assert res.tree.size >= 20
     finally:
-        pool.close()
+        workers.close()

@@ -8,6 +8,8 @@ import pickle
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.sim  # every test here runs the LIBERO simulator
+
 
 def test_snapshot_is_immutable_and_small(object_sim):
     state = object_sim.reset(0)

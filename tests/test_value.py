@@ -28,6 +28,7 @@ def tiny_ckpt(tmp_path_factory):
     return path
 
 
+@pytest.mark.sim
 def test_collect_records_every_decision_and_resumes(tiny_ckpt, tmp_path):
     out = tmp_path / "rollouts.h5"
     kw = {"workers": 1, "progress": False, "keep_parts": True}
@@ -104,6 +105,7 @@ def test_targets_and_the_papers_preparation(tmp_path):
     assert table["pct_zero"] == pytest.approx(100 * np.mean(data.targets == 0))
 
 
+@pytest.mark.slow
 def test_train_value_head_beats_the_constant_and_round_trips(tmp_path):
     prep = prepare(load_value_data(_synthetic(tmp_path, n_episodes=200)))
     cfg = ValueTrainConfig(hidden=64, lr=1e-3, epochs=30)
@@ -121,6 +123,7 @@ def test_train_value_head_beats_the_constant_and_round_trips(tmp_path):
         loaded(np.zeros((2, 24), np.float32))
 
 
+@pytest.mark.slow
 def test_value_report(tmp_path):
     from sklearn.metrics import roc_auc_score
 
