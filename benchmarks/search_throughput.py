@@ -7,7 +7,11 @@ termination on success switched off so that every mode searches for the whole wi
   (a) reference: what the public VLAPS code does — one env stepped by robosuite's own env.step, both cameras
       rendered at every control step (in LIBERO's default `exact` look), no caches;
   (a') reference with our render mode, to separate rendering from the rest;
-  (b) ours, 1 worker (in-process); (c) ours, 2 worker processes.
+  (b) ours, 1 worker (in-process); (c) ours, 2 worker processes;
+  (d) two episodes searching at once, each in-process (as `vvlaps grid` runs them on 2 workers);
+  limit: this machine's bound, measured in the same run: per control step the physics alone, plus per chunk one
+      render of the policy's cameras and one policy call (batch 1), amortised over the chunk's steps. Each mode's
+      "of limit" is its steps/s over (limit x the processes it uses).
 "Steps/s" counts control steps the workers simulated; "effective" adds the steps answered from the exact
 transition cache. Prints a table, writes JSON (default benchmarks/results/search_throughput.json).
 """
@@ -37,6 +41,84 @@ def _policy(spec: str, task):
     emb = np.ones((1, cfg.text_dim), np.float32) / np.sqrt(cfg.text_dim)
     norm = Normalizer(np.zeros(8, np.float32), np.ones(8, np.float32), np.zeros(6, np.float32), np.ones(6, np.float32))
     return CompactPolicy(Checkpoint(cfg, norm, [task.instruction], emb, CompactVLA(cfg).eval()), name="untrained")
+
+
+def measure_limit(policy, library, task, render: str, seconds: float, seed: int) -> dict:
+    """Control steps/s if a search did nothing but simulate, render once per chunk and call the policy once."""
+    import numpy as np
+
+    from vvlaps.sim.libero import LiberoSimulator
+
+    sim = LiberoSimulator(task, render=render)
+    root = sim.reset(0)
+    rng = np.random.default_rng(seed)
+    sim.observe(policy.cameras)  # the GL context
+    phys = render_s = pol = 0.0
+    steps = chunks = 0
+    t_end = time.perf_counter() + seconds
+    state = root
+    while time.perf_counter() < t_end:
+        chunk = library.chunks[rng.integers(len(library))]
+        t0 = time.perf_counter()
+        sim.restore(state)
+        res = sim.step_chunk(chunk)
+        t1 = time.perf_counter()
+        obs = sim.observe(policy.cameras)
+        t2 = time.perf_counter()
+        policy.act([obs], task.instruction)
+        t3 = time.perf_counter()
+        phys, render_s, pol = phys + t1 - t0, render_s + t2 - t1, pol + t3 - t2
+        steps, chunks = steps + res.steps, chunks + 1
+        state = root if res.done or chunks % 20 == 0 else sim.snapshot()
+    sim.close()
+    per_step = (phys + render_s + pol) / steps
+    return {
+        "mode": "limit",
+        "chunks": chunks,
+        "physics_ms_per_step": 1e3 * phys / steps,
+        "render_ms_per_chunk": 1e3 * render_s / chunks,
+        "policy_ms_per_chunk": 1e3 * pol / chunks,
+        "sim_steps_per_s": 1.0 / per_step,
+    }
+
+
+def _one_episode_search(args: tuple) -> dict:
+    """A whole in-process search in a fresh process (one of the parallel episodes)."""
+    spec, suite, task_id, lib_path, cfg_json, render, seconds, seed = args
+    from vvlaps.search.config import SearchConfig
+    from vvlaps.search.library import ChunkLibrary
+    from vvlaps.sim.suites import get_task
+
+    task = get_task(suite, task_id)
+    cfg = SearchConfig(**cfg_json)
+    return run_mode("episode", _policy(spec, task), ChunkLibrary.load(lib_path), task, cfg, 1, render, seconds, seed)
+
+
+def run_parallel_episodes(n: int, spec: str, task, lib_path, cfg, render: str, seconds: float, seed: int) -> dict:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // n))  # as the grid's workers run
+    job = (spec, task.suite, task.task_id, str(lib_path), cfg.to_json(), render, seconds)
+    with ProcessPoolExecutor(n, mp_context=mp.get_context("spawn")) as ex:
+        rows = list(ex.map(_one_episode_search, [(*job, seed + i) for i in range(n)]))
+    wall = max(r["wall_s"] for r in rows)
+    out = {k: sum(r[k] for r in rows) for k in ("iterations", "sim_steps", "policy_evals", "policy_batches")}
+    effective = sum(r["effective_steps_per_s"] for r in rows)
+    return {
+        "mode": f"{n} episodes at once",
+        "workers": n,
+        "render": render,
+        "wall_s": wall,
+        "overshoot_s": wall - seconds,
+        **out,
+        "iterations_per_s": sum(r["iterations_per_s"] for r in rows),
+        "sim_steps_per_s": sum(r["sim_steps_per_s"] for r in rows),
+        "effective_steps_per_s": effective,
+        "nodes": sum(r["nodes"] for r in rows),
+        "max_depth": max(r["max_depth"] for r in rows),
+        "time": {k: sum(r["time"][k] for r in rows) for k in rows[0]["time"]},
+    }
 
 
 def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, seconds: float, seed: int):
@@ -127,16 +209,21 @@ def main(argv: list[str] | None = None) -> int:
         ),
         run_mode("ours x1", policy, library, task, ours, 1, ours_render, args.seconds, args.seed),
         run_mode("ours x2", policy, library, task, ours, 2, ours_render, args.seconds, args.seed),
+        run_parallel_episodes(2, args.policy, task, lib_path, ours, ours_render, args.seconds, args.seed),
     ]
+    limit = measure_limit(policy, library, task, ours_render, min(args.seconds, 30.0), args.seed)
     ref = rows[0]
     ratios = {
         r["mode"]: {
             "steps": r["sim_steps_per_s"] / ref["sim_steps_per_s"],
             "effective_steps": r["effective_steps_per_s"] / ref["sim_steps_per_s"],
             "iterations": r["iterations_per_s"] / max(ref["iterations_per_s"], 1e-9),
+            "of_limit": r["sim_steps_per_s"] / (limit["sim_steps_per_s"] * r["workers"]),
         }
         for r in rows
     }
+    one = next(r for r in rows if r["mode"] == "ours x1")
+    scaling = {r["mode"]: r["sim_steps_per_s"] / one["sim_steps_per_s"] for r in rows if r["workers"] == 2}
     t = Table(
         title=f"MCTS throughput, {args.suite} task {args.task}, {policy.name}, {args.seconds:.0f} s per mode "
         f"({os.cpu_count()} CPUs)"
@@ -149,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         "effective steps/s",
         "x ref (steps)",
         "x ref (effective)",
+        "of limit",
         "max depth",
         "overshoot s",
     ):
@@ -163,10 +251,18 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['effective_steps_per_s']:.0f}",
             f"{q['steps']:.2f}",
             f"{q['effective_steps']:.2f}",
+            f"{100 * q['of_limit']:.0f}%",
             str(r["max_depth"]),
             f"{r['overshoot_s']:.2f}",
         )
+    t.add_section()
+    t.add_row("limit", ours_render, "", f"{limit['sim_steps_per_s']:.0f}", "", "", "", "100%", "", "")
     Console().print(t)
+    print(
+        f"limit per step: physics {limit['physics_ms_per_step']:.2f} ms + (render {limit['render_ms_per_chunk']:.1f} "
+        f"ms + policy {limit['policy_ms_per_chunk']:.1f} ms) per chunk; two processes vs ours x1: "
+        + ", ".join(f"{k} {v:.2f}x" for k, v in scaling.items())
+    )
     write_json(
         args.out,
         {
@@ -177,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
             "seconds": args.seconds,
             "modes": rows,
             "ratios_vs_reference": ratios,
+            "limit": limit,
+            "scaling_vs_ours_x1": scaling,
             "provenance": provenance(),
         },
     )

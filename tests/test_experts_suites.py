@@ -27,6 +27,7 @@ CASES = [
 ]
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize(("suite", "task_id", "init_state"), CASES)
 def test_expert_solves(suite, task_id, init_state):
     from vvlaps.sim import make_simulator
@@ -81,6 +82,7 @@ def test_a_skill_has_a_handler_for_each_phase():
     assert skill.phase is Phase.REACH and skill.run_phases(None) is not None and skill.phase is Phase.BACK_OFF
 
 
+@pytest.mark.sim
 def test_rim_grasp_retries_after_a_miss():
     """Pull the bowl away while the fingers close: the grasp check must notice, re-open and try again."""
     from vvlaps.sim import make_simulator
@@ -110,6 +112,7 @@ def test_rim_grasp_retries_after_a_miss():
         sim.close()
 
 
+@pytest.mark.sim
 def test_expert_is_deterministic():
     from vvlaps.sim import make_simulator
 
