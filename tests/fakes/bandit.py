@@ -234,12 +234,13 @@ def run_search(
     seed: int = 0,
     root: SimState | None = None,
     caches=None,
+    reuse=None,
 ):
     """One `MCTS.search` from ``root`` (the world's reset by default) that ends by iterations or success, never
     by the clock: a deterministic search."""
     root = world.reset() if root is None else root
     pool = ChainPool(world) if pool is None else pool
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=caches)
-    res = mcts.search(root, world.observe(root), INSTRUCTION, time.perf_counter() + 3600.0)
+    res = mcts.search(root, world.observe(root), INSTRUCTION, time.perf_counter() + 3600.0, reuse=reuse)
     assert not res.stats.timed_out
     return res
