@@ -19,6 +19,19 @@ def object_sim():
     sim.close()
 
 
+@pytest.fixture
+def one_torch_thread():
+    """Pin torch to one thread in a test that compares two runs: a VLA's float sums, so its actions, depend on
+    the thread count (`vvlaps run` of the weak bundle on libero_object task 7: 1 and 2 threads differ from the
+    first action on)."""
+    import torch
+
+    saved = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(saved)
+
+
 def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, seed: int = 0):
     """A real, untrained compact VLA with a small readout. Its instruction embeddings are random unit vectors,
     stored like a checkpoint's, so no text model is loaded."""

@@ -338,7 +338,9 @@ def test_seeded_grid_gives_the_same_rows_on_local_and_ray(art, tmp_path):
         "--search",
         "iterations=3",
         "rollout_steps=8",
-    ]  # searches end by iterations, never by the clock: deterministic
+        "--threads",
+        "1",
+    ]  # searches end by iterations, never by the clock, on one torch thread per worker: deterministic
     rows = {}
     # Without --address the grid must start a private Ray, even where the environment names a cluster (here a
     # dead one): joining a stranger's cluster, or failing to, would be a surprise.

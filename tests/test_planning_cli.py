@@ -24,7 +24,7 @@ def assets(tmp_path_factory, public_library):
     return root / "vla"
 
 
-def _run(vla, out, *extra):
+def _run(vla, out, *extra, env=None):
     return vvlaps(
         "run",
         "--policy",
@@ -42,6 +42,7 @@ def _run(vla, out, *extra):
         "--out",
         str(out),
         *extra,
+        env=env,
     )
 
 
@@ -49,10 +50,12 @@ def test_vlaps_episode_record_and_determinism(assets, tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     for out in (a, b):
         # 2 iterations (~2 s) fit in the 8 s budget: the first search ends by its iteration count, not the clock
-        proc = _run(assets, out, "--planner", "vlaps", "--search", "iterations=2")
+        # One torch thread in both: the VLA's float sums, hence the actions, depend on the thread count.
+        proc = _run(assets, out, "--planner", "vlaps", "--search", "iterations=2", env={"OMP_NUM_THREADS": "1"})
         assert proc.returncode == 0, proc.stderr
         assert "vlaps:" in proc.stdout and "iterations" in proc.stdout
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["provenance"]["machine"]["torch_threads"] == rb["provenance"]["machine"]["torch_threads"] == 1
     assert ra["condition"] == "vlaps" and ra["budget_s"] == 8.0 and ra["decision_stats"]
     d0 = ra["decision_stats"][0]
     for key in ("iterations", "nodes", "max_depth", "sim_steps", "time", "root_children", "timed_out"):

@@ -83,7 +83,7 @@ def test_terminal_children_are_never_expanded(setup, public_library):
     assert tree.visits[0] == 15 and tree.visits[1 : tree.size].sum() == 15
 
 
-def test_same_seed_same_search(setup, public_library):
+def test_same_seed_same_search(setup, public_library, one_torch_thread):
     sim, policy, _easy = setup
     root = sim.reset(2)
     cfg = CFG.replace(iterations=12)

@@ -9,6 +9,7 @@ import json
 import os
 import platform
 import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -47,11 +48,15 @@ def package_versions() -> dict[str, str]:
 
 
 def machine() -> dict[str, Any]:
+    """Where this process ran, and its thread settings: torch's float sums (hence actions) depend on them."""
+    torch = sys.modules.get("torch")  # not imported just to ask: a process without torch ran no torch code
     return {
         "platform": platform.platform(),
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
         "mujoco_gl": os.environ.get("MUJOCO_GL", ""),
+        "torch_threads": torch.get_num_threads() if torch is not None else None,
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS", ""),
     }
 
 

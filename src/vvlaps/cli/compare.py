@@ -3,26 +3,30 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vvlaps.cli.common import policy_spec
 
+if TYPE_CHECKING:
+    from vvlaps.eval.runner import EpisodeResult
 
-def _summary(res) -> dict[str, Any]:
-    ds = res.decision_stats
+
+def _summary(res: EpisodeResult) -> dict[str, Any]:
+    totals = res.search_totals()
+    spreads = [d.search.value_spread.get("root") for d in res.decision_stats if d.search.value_spread]
     return {
         "condition": res.condition,
         "success": res.success,
         "steps": res.steps,
         "decisions": res.decisions,
         "wall_s": res.wall_time_s,
-        "iterations": sum(d["iterations"] for d in ds),
-        "sim_steps": sum(d["sim_steps"] for d in ds),
-        "max_depth": max((d["max_depth"] for d in ds), default=0),
-        "solved_decisions": sum(bool(d["solved"]) for d in ds),
+        "iterations": totals.iterations,
+        "sim_steps": totals.sim_steps,
+        "max_depth": totals.max_depth,
+        "solved_decisions": totals.solved,
         "timed_out": res.timed_out,
         "root_level_timeout": res.root_level_timeout,
-        "root_value_spread": [d["value_spread"].get("root") for d in ds if d.get("value_spread")][:3],
+        "root_value_spread": spreads[:3],
     }
 
 

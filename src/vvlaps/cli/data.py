@@ -9,8 +9,7 @@ from vvlaps.cli.common import policy_spec
 
 def _cmd_demos_generate(args: argparse.Namespace) -> int:
     from vvlaps.data.demos import generate_demos
-    from vvlaps.eval.parallel import parse_ids
-    from vvlaps.sim.suites import num_tasks
+    from vvlaps.sim.suites import num_tasks, parse_ids
 
     n = num_tasks(args.suite)
     tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))
@@ -68,8 +67,7 @@ def _cmd_demos_info(args: argparse.Namespace) -> int:
 
 def _cmd_collect(args: argparse.Namespace) -> int:
     from vvlaps.data.rollouts import collect_rollouts
-    from vvlaps.eval.parallel import parse_ids
-    from vvlaps.sim.suites import get_task, num_tasks
+    from vvlaps.sim.suites import get_task, num_tasks, parse_ids
 
     n = num_tasks(args.suite)
     tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))

@@ -79,10 +79,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     status = "SUCCESS" if result.success else "FAILURE"
     extra = ""
     if planning is not None:
-        it = sum(d["iterations"] for d in result.decision_stats)
-        sim_steps = sum(d["sim_steps"] for d in result.decision_stats)
+        totals = result.search_totals()
         extra = (
-            f"; {result.condition}: {it} iterations, {sim_steps} simulated steps"
+            f"; {result.condition}: {totals.iterations} iterations, {totals.sim_steps} simulated steps"
             + (", budget ran out" if result.timed_out else "")
             + (" (root-level timeout)" if result.root_level_timeout else "")
         )
@@ -124,11 +123,10 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
-    from vvlaps.eval.parallel import parse_ids
     from vvlaps.io import write_json
     from vvlaps.policies.experts import ScriptedExpert
     from vvlaps.provenance import provenance
-    from vvlaps.sim.suites import get_task, num_tasks
+    from vvlaps.sim.suites import get_task, num_tasks, parse_ids
 
     tasks = (
         parse_ids(args.tasks, num_tasks(args.suite), "task id") if args.tasks else list(range(num_tasks(args.suite)))
@@ -196,12 +194,11 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from vvlaps.eval.parallel import parse_ids
     from vvlaps.eval.policy_eval import PolicyJob, evaluate_policy
     from vvlaps.io import write_json
     from vvlaps.policies.registry import default_render_mode, make_policy
     from vvlaps.provenance import provenance
-    from vvlaps.sim.suites import get_task, num_tasks
+    from vvlaps.sim.suites import get_task, num_tasks, parse_ids
 
     spec = policy_spec(args.policy)
     tasks = (

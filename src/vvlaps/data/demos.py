@@ -18,9 +18,10 @@ import numpy as np
 
 from vvlaps.data.hdf5 import OBS_KEYS, Demo, write_demos
 from vvlaps.errors import ConfigError
-from vvlaps.eval.parallel import run_parallel, worker_simulator
 from vvlaps.io import atomic_path
 from vvlaps.progress import JobProgress
+from vvlaps.runtime.rollout import Start, rollout
+from vvlaps.runtime.workers import run_parallel, worker_simulator
 from vvlaps.sim.types import AGENTVIEW, WRIST, CameraSpec
 
 SEEDS_PER_TASK = 100_000  # seed of attempt k on task t: base * 10^7 + t * 10^5 + k
@@ -52,30 +53,25 @@ def record_demo(job: DemoJob) -> bool:
     sim = worker_simulator(job.suite, job.task_id, job.render)
     cams = (CameraSpec(AGENTVIEW, job.image_size, job.image_size), CameraSpec(WRIST, job.image_size, job.image_size))
     expert = ScriptedExpert(sim.task, action_noise=job.noise, seed=job.seed)
-    sim.reset_random(job.seed)
     rec: dict[str, list] = {k: [] for k in (*OBS_KEYS, "actions", "states")}
-    chunk, i = None, 0
-    while not sim.done:
-        obs = sim.observe(cams, privileged=True)
-        if i % expert.chunk_len == 0:
-            chunk = expert.act([obs]).chunks[0].astype(np.float64)
-        action = chunk[i % expert.chunk_len]
+
+    def record(obs, action: np.ndarray) -> None:  # before each control step: what the expert saw, what it did
         rec["agentview_rgb"].append(obs.images[AGENTVIEW][::-1, ::-1])  # stored as the env renders (OpenGL)
         rec["eye_in_hand_rgb"].append(obs.images[WRIST][::-1, ::-1])
         rec["ee_states"].append(np.concatenate([obs.ee_pos, obs.ee_axis_angle]))
         rec["gripper_states"].append(obs.gripper_qpos)
         rec["joint_states"].append(obs.joint_pos)
         rec["states"].append(sim.env.sim.get_state().flatten())
-        rec["actions"].append(action)
-        sim.step_chunk(action[None])
-        i += 1
+        rec["actions"].append(action.astype(np.float64))
+
+    rollout(sim, expert, Start(-1, job.seed, policy_seed=job.seed), cameras=cams, on_step=record)
+    n = len(rec["actions"])
     parts = Path(job.parts)
     name = shard_name(job.task_id, job.seed)
     if not sim.success:
         with atomic_path(parts / f"{name}.fail") as tmp:
-            tmp.write_text(json.dumps({"steps": i}))
+            tmp.write_text(json.dumps({"steps": n}))
         return False
-    n = len(rec["actions"])
     rewards = np.zeros(n, np.uint8)
     rewards[-1] = 1
     meta = {"suite": job.suite, "task_id": job.task_id, "seed": job.seed, "instruction": sim.task.instruction}

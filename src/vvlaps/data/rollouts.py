@@ -21,9 +21,11 @@ import h5py
 import numpy as np
 
 from vvlaps.errors import ConfigError
-from vvlaps.eval.parallel import run_parallel, worker_simulator
 from vvlaps.io import atomic_path
+from vvlaps.policies.wrappers import NoisyPolicy
 from vvlaps.progress import JobProgress
+from vvlaps.runtime.rollout import Decision, Start, rollout
+from vvlaps.runtime.workers import run_parallel, worker_policy, worker_simulator
 
 DEFAULT_NOISE = 0.05
 FORMAT = "vvlaps-rollouts/1"
@@ -46,31 +48,27 @@ def _name(job: RolloutJob) -> str:
 
 
 def run_rollout(job: RolloutJob) -> bool:
-    from vvlaps.eval.policy_eval import worker_policy
-
     sim = worker_simulator(job.suite, job.task_id, job.render)
     policy = worker_policy(job.policy, sim.task)
     if policy.readout_dim == 0:
         raise ConfigError(f"{policy.name} has no readout", "collect with a VLA, not a scripted expert")
-    rng = np.random.default_rng([job.task_id, job.init_state, job.episode])
-    sim.reset(job.init_state)
-    readouts, env_steps, actions = [], [], []
-    while not sim.done:
-        obs = sim.observe(policy.cameras)
-        out = policy.act([obs], sim.task.instruction)
-        chunk = out.chunks[0].astype(np.float64)
-        if job.episode > 0 and job.noise > 0:
-            chunk[:, :6] = np.clip(chunk[:, :6] + rng.normal(0, job.noise, size=(len(chunk), 6)), -1, 1)
-        readouts.append(out.readouts[0])
-        env_steps.append(sim.episode_steps)
-        res = sim.step_chunk(chunk)
-        actions.extend(chunk[: res.steps])
+    actor = policy
+    if job.episode > 0 and job.noise > 0:
+        actor = NoisyPolicy(policy, job.noise, seed=[job.task_id, job.init_state, job.episode])
+    readouts, env_steps = [], []
+
+    def record(d: Decision) -> None:
+        readouts.append(d.output.readouts[0])
+        env_steps.append(d.episode_step)
+
+    run = rollout(sim, actor, Start(job.init_state), on_decision=record)
+    actions = np.concatenate(run.executed) if run.executed else np.zeros((0, 7))
     with atomic_path(Path(job.parts) / _name(job)) as tmp:
         np.savez_compressed(
             tmp,
             readouts=np.stack(readouts).astype(np.float32),
             env_steps=np.array(env_steps),
-            actions=np.asarray(actions, np.float32),
+            actions=actions.astype(np.float32),
             success=np.array(sim.success),
             meta=json.dumps(
                 {"policy": policy.name, "instruction": sim.task.instruction, "readout_dim": policy.readout_dim}

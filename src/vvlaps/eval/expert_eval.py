@@ -5,7 +5,8 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from vvlaps.eval.parallel import run_episodes, worker_simulator
+from vvlaps.runtime.rollout import Start, rollout
+from vvlaps.runtime.workers import run_episodes, worker_simulator
 
 
 @dataclass(frozen=True)
@@ -32,15 +33,10 @@ def run_expert_job(job: ExpertJob) -> ExpertOutcome:
     sim = worker_simulator(job.suite, job.task_id, job.render)
     expert = ScriptedExpert(sim.task, action_noise=job.noise, seed=job.start)
     t0 = time.perf_counter()
-    if job.random_reset:
-        sim.reset_random(job.start)
-    else:
-        sim.reset(job.start)
-    while not sim.done:
-        obs = sim.observe(cameras=(), privileged=True)
-        sim.step_chunk(expert.act([obs]).chunks[0])
-    retries = sum(getattr(s, "retries", 0) for s in expert.skills)
-    return ExpertOutcome(bool(sim.success), sim.episode_steps, retries, time.perf_counter() - t0)
+    start = Start(-1, job.start, job.start) if job.random_reset else Start(job.start, policy_seed=job.start)
+    rollout(sim, expert, start)
+    # Every skill's retries: the finished and given-up ones too, not only those still active.
+    return ExpertOutcome(bool(sim.success), sim.episode_steps, expert.retries, time.perf_counter() - t0)
 
 
 def evaluate_expert(jobs: list[ExpertJob], workers: int, progress: bool = True):

@@ -3,20 +3,63 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
-from vvlaps.eval.runner import EpisodeResult, execute
+import numpy as np
+
+from vvlaps.eval.runner import DecisionRecord, EpisodeResult
 from vvlaps.eval.video import VideoRecorder
+from vvlaps.policies.base import PolicyOutput
+from vvlaps.runtime.rollout import Decision, rollout
 from vvlaps.search.cache import SearchCaches
 from vvlaps.search.config import SearchConfig
 from vvlaps.search.library import ChunkLibrary
 from vvlaps.search.mcts import MCTS
 from vvlaps.search.pool import InProcessPool, ProcessPool
+from vvlaps.search.stats import SearchResult
+from vvlaps.sim.types import Observation
 
 
 def make_pool(sim, workers: int):
     """``workers == 1``: search in the episode's own simulator (it is restored after each search)."""
     return InProcessPool(sim) if workers == 1 else ProcessPool(sim.task, workers, sim.render_mode)
+
+
+class SearchAgent:
+    """The episode loop's policy under a planner: each decision is one MCTS search from the observed state.
+
+    It acts with the search's chunk (the whole successful plan, or the chosen root child's chunk; empty when the
+    search expanded nothing) and keeps one `DecisionRecord` per search.
+    """
+
+    privileged = False  # the search observes as the VLA does
+
+    def __init__(self, sim, policy, mcts: MCTS, deadline: float) -> None:
+        self.sim, self.mcts, self.deadline = sim, mcts, deadline
+        self.name, self.cameras, self.chunk_len, self.readout_dim = policy.name, policy.cameras, policy.chunk_len, 0
+        self.records: list[DecisionRecord] = []
+        self._last: SearchResult
+
+    def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput:
+        (obs,) = observations
+        root = obs.state  # the snapshot taken as it was observed (observing changes no state)
+        res = self.mcts.search(root, obs, instruction, self.deadline, decision=len(self.records))
+        self.sim.restore(root)  # the in-process pool searched in this very simulator
+        self._last = res
+        return PolicyOutput(chunks=res.actions[None], readouts=np.zeros((1, 0), np.float32))
+
+    def record(self, d: Decision) -> None:
+        """`rollout`'s on_decision hook: the search's statistics and what its chunk did."""
+        res = self._last  # the search that chose d's chunk: act() has just run
+        rec = DecisionRecord(len(self.records), d.episode_step, res.stats, len(d.executed))
+        if len(res.actions):
+            rec.plan_steps, rec.plan_succeeded = len(res.actions), bool(res.solved and self.sim.success)
+        self.records.append(rec)
+
+    @property
+    def timed_out(self) -> bool:
+        return any(r.search.timed_out for r in self.records)
 
 
 def run_planned_episode(
@@ -33,58 +76,36 @@ def run_planned_episode(
     config: dict[str, Any] | None = None,
     pool=None,
 ) -> EpisodeResult:
-    """One episode: the wall budget covers every search and every executed step of the episode."""
+    """One episode: the wall budget covers every search and every executed step of the episode.
+
+    The budget clock starts after the reset, the pool's warm-up and a first observation (building envs and GL
+    contexts costs seconds). When the budget runs out, or a search has nothing to execute (it expanded nothing
+    before the deadline), the episode stops (``on_budget_exhausted=stop``) or the VLA acts reactively to the end
+    (``vla``).
+    """
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
     condition = "vvlaps" if value_fn is not None else "vlaps"
     sim.reset(init_state)
-    # The budget is for searching and acting: building envs and GL contexts (seconds each) happens before it.
+    if hasattr(policy, "reset"):
+        policy.reset(seed)  # a stochastic policy's episode must not depend on what it did before
     pool.warm_up(sim.snapshot(), policy.cameras)
     sim.observe(policy.cameras)
     t0 = time.perf_counter()
-    deadline = t0 + budget_s
+    agent = SearchAgent(sim, policy, mcts, deadline=t0 + budget_s)
     if video is not None:
         video.capture(sim)
-    decisions: list[dict[str, Any]] = []
-    executed, actions, timed_out = 0, [], False
     try:
-        while not sim.done:
-            if time.perf_counter() >= deadline:
-                timed_out = True
-                if cfg.on_budget_exhausted == "stop":
-                    break
-                obs = sim.observe(policy.cameras)  # continue reactively
-                chunk = policy.act([obs], sim.task.instruction).chunks[0]
-                steps = execute(sim, chunk, video)
-                actions.extend(chunk[:steps].tolist())  # only what was executed, as for a plan
-                executed += steps
-                continue
-            root = sim.snapshot()
-            obs = sim.observe(policy.cameras)
-            res = mcts.search(root, obs, sim.task.instruction, deadline, decision=len(decisions))
-            sim.restore(root)  # the in-process pool searched in this very simulator
-            row = {"decision": len(decisions), "episode_step": sim.episode_steps, **res.stats.to_json()}
-            if len(res.actions) == 0:
-                decisions.append({**row, "executed_steps": 0})
-                timed_out = timed_out or res.stats.timed_out
-                break
-            steps = execute(sim, res.actions, video)
-            actions.extend(res.actions[:steps].tolist())
-            executed += steps
-            decisions.append(
-                {
-                    **row,
-                    "executed_steps": steps,
-                    "plan_steps": len(res.actions),
-                    "plan_succeeded": bool(res.solved and sim.success),
-                }
-            )
-            if res.stats.timed_out:
-                timed_out = True
+        planned = rollout(sim, agent, on_decision=agent.record, video=video, deadline=agent.deadline)
+        actions = planned.action_list()  # only what was executed, not the rest of a plan
+        if planned.stopped != "done" and cfg.on_budget_exhausted == "vla":
+            actions += rollout(sim, policy, video=video).action_list()  # reactively from here to the end
     finally:
         if own_pool:
             pool.close()
+    timed_out = planned.stopped == "deadline" or agent.timed_out
+    decisions = agent.records
     return EpisodeResult.of(
         sim,
         policy,
@@ -98,6 +119,6 @@ def run_planned_episode(
         budget_s=budget_s,
         timed_out=timed_out,
         # The paper's main failure: the budget ran out inside the first search (it never got past the root).
-        root_level_timeout=bool(not sim.success and timed_out and (not decisions or decisions[0]["timed_out"])),
+        root_level_timeout=bool(not sim.success and timed_out and (not decisions or decisions[0].search.timed_out)),
         decision_stats=decisions,
     )

@@ -8,9 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vvlaps.eval.parallel import run_episodes, worker_simulator
-
-_POLICIES: dict[tuple[str, str], object] = {}
+from vvlaps.runtime.workers import run_episodes, worker_policy, worker_simulator
 
 
 @dataclass(frozen=True)
@@ -22,18 +20,6 @@ class PolicyJob:
     render: str
     seed: int = 0
     reset_seed: int | None = None  # a seeded random reset instead of the init state (init_state is then -1)
-
-
-def worker_policy(spec: str, task):
-    """This process's policy for ``spec`` (loaded once: a checkpoint load costs a second or more)."""
-    from vvlaps.policies.registry import make_policy
-
-    if spec.startswith("expert"):
-        return make_policy(spec, task)  # experts are per task
-    key = (spec, "")
-    if key not in _POLICIES:
-        _POLICIES[key] = make_policy(spec, task)
-    return _POLICIES[key]
 
 
 def run_policy_job(job: PolicyJob):

@@ -3,12 +3,48 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from vvlaps.eval.video import VideoRecorder
 from vvlaps.policies.base import Policy
 from vvlaps.provenance import config_hash, provenance
+from vvlaps.runtime.rollout import Start, rollout
+from vvlaps.search.stats import SearchStats
+
+
+@dataclass
+class DecisionRecord:
+    """One search of a planned episode and what was executed after it; JSON: one flat dict (`to_json`)."""
+
+    decision: int
+    episode_step: int  # sim.episode_steps when the search started
+    search: SearchStats
+    executed_steps: int
+    plan_steps: int | None = None  # None (and left out of the JSON) when the search had nothing to execute
+    plan_succeeded: bool | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        row = {
+            "decision": self.decision,
+            "episode_step": self.episode_step,
+            **self.search.to_json(),
+            "executed_steps": self.executed_steps,
+        }
+        if self.plan_steps is not None:
+            row |= {"plan_steps": self.plan_steps, "plan_succeeded": self.plan_succeeded}
+        return row
+
+
+@dataclass(frozen=True)
+class SearchTotals:
+    """An episode's searches added up (all zero for a reactive episode)."""
+
+    searches: int = 0
+    iterations: int = 0
+    sim_steps: int = 0  # control steps simulated inside the searches
+    max_depth: int = 0  # the deepest node of any search
+    solved: int = 0  # searches that found a simulated success
 
 
 @dataclass
@@ -30,14 +66,26 @@ class EpisodeResult:
     timed_out: bool = False  # the wall budget ran out before the episode ended
     root_level_timeout: bool = False  # failed, and the budget ran out inside the first search
     reset_seed: int | None = None  # set when the episode started from a seeded random reset (init_state is -1)
-    decision_stats: list[dict[str, Any]] = field(default_factory=list)
+    decision_stats: list[DecisionRecord] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
     config_hash: str = ""
     provenance: dict[str, Any] = field(default_factory=dict)
     actions: list[list[float]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(replace(self, decision_stats=[]))  # same keys, same order; the records flatten themselves
+        out["decision_stats"] = [d.to_json() for d in self.decision_stats]
+        return out
+
+    def search_totals(self) -> SearchTotals:
+        stats = [d.search for d in self.decision_stats]
+        return SearchTotals(
+            searches=len(stats),
+            iterations=int(sum(s.iterations for s in stats)),
+            sim_steps=int(sum(s.sim_steps for s in stats)),
+            max_depth=int(max((s.max_depth for s in stats), default=0)),
+            solved=sum(bool(s.solved) for s in stats),
+        )
 
     @classmethod
     def of(
@@ -75,19 +123,6 @@ class EpisodeResult:
         )
 
 
-def execute(sim, actions, video: VideoRecorder | None = None) -> int:
-    """Step ``actions`` (stopping at success or the step limit); with a video, one frame per control step."""
-    if video is None:
-        return sim.step_chunk(actions).steps
-    n = 0
-    for a in actions:
-        if sim.done:
-            break
-        n += sim.step_chunk(a[None]).steps
-        video.capture(sim)
-    return n
-
-
 def run_episode(
     sim,
     policy: Policy,
@@ -105,19 +140,7 @@ def run_episode(
     same as stepping the chunk at once.
     """
     t0 = time.perf_counter()
-    if reset_seed is None:
-        sim.reset(init_state)
-    else:
-        sim.reset_random(reset_seed)
-    if hasattr(policy, "reset"):
-        policy.reset(seed)
-    if video is not None:
-        video.capture(sim)
-    decisions, actions = 0, []
-    while not sim.done:
-        obs = sim.observe(policy.cameras, privileged=policy.privileged)
-        chunk = policy.act([obs], sim.task.instruction).chunks[0]
-        decisions += 1
-        steps = execute(sim, chunk, video)
-        actions.extend(chunk[:steps].tolist())
-    return EpisodeResult.of(sim, policy, init_state, seed, t0, decisions, actions, config, reset_seed=reset_seed)
+    run = rollout(sim, policy, Start(init_state, reset_seed, policy_seed=seed), video=video)
+    return EpisodeResult.of(
+        sim, policy, init_state, seed, t0, run.decisions, run.action_list(), config, reset_seed=reset_seed
+    )

@@ -11,7 +11,6 @@ progress view is the truth and a crash loses at most ``workers`` episodes.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import traceback
 from collections import deque
@@ -22,7 +21,8 @@ from typing import Any
 
 from vvlaps.errors import ConfigError
 from vvlaps.grid.plan import EpisodeJob
-from vvlaps.grid.worker import init_worker, run_job
+from vvlaps.grid.worker import run_job
+from vvlaps.runtime.workers import spawn_pool
 
 Event = tuple[str, EpisodeJob, Any]
 RAY_INSTALL = "install it with: pip install 'vvlaps[ray]'"
@@ -42,12 +42,7 @@ class LocalBackend:
         self.workers, self.retries, self.threads, self.video_dir = workers, retries, threads, video_dir
 
     def _pool(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            self.workers,
-            mp_context=mp.get_context("spawn"),
-            initializer=init_worker,
-            initargs=(os.getpid(), self.threads),
-        )
+        return spawn_pool(self.workers, self.threads, pin_torch=True)
 
     def run(self, jobs: list[EpisodeJob]) -> Iterator[Event]:
         queue: deque[tuple[EpisodeJob, int]] = deque((j, 0) for j in jobs)

@@ -213,7 +213,7 @@ def select_tasks(selection: TaskSelection, n_tasks: int) -> list[int]:
     """Resolve a task selection against a suite of ``n_tasks`` tasks (sorted, distinct ids)."""
     import numpy as np
 
-    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.sim.suites import parse_ids
 
     _check_selection(selection)
     if isinstance(selection, dict):

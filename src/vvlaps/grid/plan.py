@@ -139,7 +139,7 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
     tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
     inits: dict[str, list[int]] = {}
     for s in cfg.suites:
-        from vvlaps.eval.parallel import parse_ids
+        from vvlaps.sim.suites import parse_ids
 
         n_init = min(get_task(s, t).num_init_states for t in tasks[s])
         text = ",".join(map(str, cfg.init_states)) if isinstance(cfg.init_states, list) else str(cfg.init_states)

@@ -63,7 +63,7 @@ CREATE TABLE IF NOT EXISTS episodes (
     video TEXT,                        -- path of the episode's mp4, when recorded
     git_revision TEXT NOT NULL,
     packages TEXT NOT NULL,            -- JSON {package: version}
-    machine TEXT NOT NULL,             -- JSON (platform, python, cpus, MUJOCO_GL)
+    machine TEXT NOT NULL,             -- JSON (platform, python, cpus, MUJOCO_GL, torch and OMP threads)
     host TEXT NOT NULL,
     backend TEXT NOT NULL,
     started_at REAL NOT NULL,

@@ -14,7 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from vvlaps.errors import OutOfRangeError, UnknownSuiteError
+from vvlaps.errors import ConfigError, OutOfRangeError, UnknownSuiteError
 from vvlaps.sim.bddl import BddlProblem, read_bddl
 
 # Max control steps after the wait steps. "libero" is the standard LIBERO evaluation (as in openvla, lerobot's
@@ -128,3 +128,21 @@ def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpe
 
 def list_tasks(suite: str) -> list[TaskSpec]:
     return [get_task(suite, i) for i in range(num_tasks(suite))]
+
+
+def parse_ids(text: str, valid: int, what: str) -> list[int]:
+    """``"0-9"``, ``"0,3,6,9"`` or ``"2"`` -> task or init-state ids, each checked against ``range(valid)``."""
+    ids: list[int] = []
+    try:
+        for part in filter(None, text.split(",")):
+            if "-" in part:
+                a, b = part.split("-", 1)
+                ids.extend(range(int(a), int(b) + 1))
+            else:
+                ids.append(int(part))
+    except ValueError:
+        raise ConfigError(f"bad {what} list '{text}'", "write e.g. 0-9 or 0,3,6,9") from None
+    bad = [i for i in ids if not 0 <= i < valid]
+    if bad:
+        raise ConfigError(f"{what} {bad[0]} is out of range", f"valid {what}s are 0-{valid - 1}")
+    return ids

@@ -10,6 +10,7 @@ from vvlaps.errors import ConfigError
 from vvlaps.policies.base import PolicyOutput
 from vvlaps.policies.experts.motion import OPEN
 from vvlaps.policies.experts.pick_place import PickPlace
+from vvlaps.policies.wrappers import perturb
 from vvlaps.sim.suites import TaskSpec
 from vvlaps.sim.types import CameraSpec, Observation, Scene
 
@@ -89,6 +90,7 @@ class ScriptedExpert:
             action = np.array([0, 0, 0, 0, 0, 0, OPEN])
         chunk = np.repeat(action[None], self.chunk_len, axis=0)
         if self.action_noise > 0:
-            chunk[:, :6] += self.rng.normal(0.0, self.action_noise, size=(self.chunk_len, 6))
-        chunk[:, :6] = np.clip(chunk[:, :6], -1.0, 1.0)
+            perturb(chunk, self.action_noise, self.rng)
+        else:
+            chunk[:, :6] = np.clip(chunk[:, :6], -1.0, 1.0)
         return PolicyOutput(chunks=chunk[None].astype(np.float32), readouts=np.zeros((1, 0), np.float32))
