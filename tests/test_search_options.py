@@ -136,3 +136,42 @@ def test_value_options_need_a_value_head(world, cfg, fragment):
     sim, policy, library, _, _ = world
     with pytest.raises(ConfigError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
         MCTS(policy, library, cfg, InProcessPool(sim))
+
+
+@pytest.fixture
+def short_episode(world):
+    """libero_object task 0 with a 16-step limit: a whole planned episode is 4 decisions."""
+    import dataclasses
+
+    from vvlaps.sim import EvalProtocol
+
+    sim = world[0]
+    saved = sim.task
+    sim.task = dataclasses.replace(saved, protocol=EvalProtocol(max_steps=16))
+    yield world
+    sim.task = saved
+
+
+def test_planned_episode_reuses_the_executed_subtree(short_episode):
+    from vvlaps.eval.planning import run_planned_episode
+
+    sim, policy, library, head, _ = short_episode
+    cfg = BASE.replace(iterations=12, rollout_steps=8, reuse_tree=True)
+    res = run_planned_episode(sim, policy, library, 5, 600.0, cfg, value_fn=head, seed=2)
+    rows = [d.to_json() for d in res.decision_stats]
+    assert len(rows) >= 2 and rows[0]["reused_nodes"] == 0
+    assert any(r["reused_nodes"] > 1 for r in rows[1:]), "a later search started from the executed child's subtree"
+    plain = run_planned_episode(sim, policy, library, 5, 600.0, BASE.replace(iterations=12, rollout_steps=8), seed=2)
+    assert all(d.to_json()["reused_nodes"] == 0 for d in plain.decision_stats)
+
+
+def test_search_budget_caps_each_search_not_the_episode(short_episode):
+    from vvlaps.eval.planning import run_planned_episode
+
+    sim, policy, library, _, _ = short_episode
+    cfg = BASE.replace(iterations=10**6, rollout_steps=8, search_budget_s=1.0)
+    res = run_planned_episode(sim, policy, library, 5, 600.0, cfg, seed=0)
+    rows = [d.to_json() for d in res.decision_stats]
+    assert rows and all(r["timed_out"] for r in rows), "every search stopped at its own cap"
+    assert not res.timed_out and not res.root_level_timeout, "the episode's budget never ran out"
+    assert res.steps == 16, "the episode ran to its step limit"

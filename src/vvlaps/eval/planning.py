@@ -18,6 +18,8 @@ from vvlaps.search.library import ChunkLibrary
 from vvlaps.search.mcts import MCTS
 from vvlaps.search.pool import InProcessPool, ProcessPool
 from vvlaps.search.stats import SearchResult
+from vvlaps.search.tree import Tree, reroot
+from vvlaps.sim.state import SimState
 from vvlaps.sim.types import Observation
 
 
@@ -30,7 +32,9 @@ class SearchAgent:
     """The episode loop's policy under a planner: each decision is one MCTS search from the observed state.
 
     It acts with the search's chunk (the whole successful plan, or the chosen root child's chunk; empty when the
-    search expanded nothing) and keeps one `DecisionRecord` per search.
+    search expanded nothing) and keeps one `DecisionRecord` per search. With ``reuse_tree`` the executed child's
+    subtree (matched by the exact digest of the state the execution reached) seeds the next search; with
+    ``search_budget_s`` each search also stops at its own cap.
     """
 
     privileged = False  # the search observes as the VLA does
@@ -39,13 +43,22 @@ class SearchAgent:
         self.sim, self.mcts, self.deadline = sim, mcts, deadline
         self.name, self.cameras, self.chunk_len, self.readout_dim = policy.name, policy.cameras, policy.chunk_len, 0
         self.records: list[DecisionRecord] = []
+        self.budget_cut: list[int] = []  # decisions whose search the episode's own deadline cut
         self._last: SearchResult
+        self._reuse: Tree | None = None
 
     def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput:
         (obs,) = observations
         root = obs.state  # the snapshot taken as it was observed (observing changes no state)
-        res = self.mcts.search(root, obs, instruction, self.deadline, decision=len(self.records))
+        cap = self.mcts.cfg.search_budget_s
+        deadline = self.deadline if cap is None else min(self.deadline, time.perf_counter() + cap)
+        reuse, self._reuse = self._reuse, None
+        res = self.mcts.search(root, obs, instruction, deadline, decision=len(self.records), reuse=reuse)
         self.sim.restore(root)  # the in-process pool searched in this very simulator
+        if res.stats.timed_out and deadline >= self.deadline:
+            self.budget_cut.append(len(self.records))
+        elif len(res.actions) == 0:  # its own cap ran out before anything was expanded: follow the VLA's chunk
+            res.actions = res.tree.vla_chunk[0].copy()
         self._last = res
         return PolicyOutput(chunks=res.actions[None], readouts=np.zeros((1, 0), np.float32))
 
@@ -56,10 +69,22 @@ class SearchAgent:
         if len(res.actions):
             rec.plan_steps, rec.plan_succeeded = len(res.actions), bool(res.solved and self.sim.success)
         self.records.append(rec)
+        if self.mcts.cfg.reuse_tree and len(d.executed) and not self.sim.done:
+            self._reuse = executed_subtree(res.tree, self.sim.snapshot())
 
     @property
     def timed_out(self) -> bool:
-        return any(r.search.timed_out for r in self.records)
+        """The episode's budget ran out inside a search."""
+        return bool(self.budget_cut)
+
+
+def executed_subtree(tree: Tree, reached: SimState) -> Tree | None:
+    """The subtree of the root child whose state is exactly the state the executed chunk reached (or None)."""
+    digest = reached.digest()
+    for c in tree.expanded_children(0):
+        if tree.states[c].digest() == digest and tree.n_cand[c] > 0:
+            return reroot(tree, int(c))
+    return None
 
 
 def run_planned_episode(
@@ -119,6 +144,6 @@ def run_planned_episode(
         budget_s=budget_s,
         timed_out=timed_out,
         # The paper's main failure: the budget ran out inside the first search (it never got past the root).
-        root_level_timeout=bool(not sim.success and timed_out and (not decisions or decisions[0].search.timed_out)),
+        root_level_timeout=bool(not sim.success and timed_out and (not decisions or 0 in agent.budget_cut)),
         decision_stats=decisions,
     )
