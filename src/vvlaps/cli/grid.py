@@ -146,7 +146,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "finished episodes are skipped. Settings: --preset < --config YAML < flags.",
     )
     g.add_argument("--config", help="a YAML grid file (docs/grid.md)")
-    g.add_argument("--preset", help="a built-in grid as the base: paper (the paper's grid) or smoke")
+    g.add_argument("--preset", help="a built-in grid as the base: paper (the paper's grid), budget-curve or smoke")
     g.add_argument("--db", help="results store (default results.sqlite)")
     g.add_argument("--backend", choices=["local", "ray"], help="local process pool (default) or Ray")
     g.add_argument("--address", help="Ray cluster address (e.g. auto or ray://host:10001); default: a local Ray")
@@ -155,7 +155,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--threads", type=int, help="torch threads per worker (default 1)")
     g.add_argument("--name", help="the grid's label in reports")
     g.add_argument("--policy", help="policy spec: compact, compact:DIR, octo:PATH, expert")
-    g.add_argument("--conditions", help="comma list of vla, vlaps, vvlaps")
+    g.add_argument("--conditions", help="comma list of vla, vlaps, vvlaps, vvlaps-plus")
     g.add_argument("--suites", help="comma list of suites")
     g.add_argument("--tasks", help="task ids in every suite: all, 0-9, 0,3 (replaces per-suite selections)")
     g.add_argument("--init-states", help="init-state ids, e.g. 0-9")

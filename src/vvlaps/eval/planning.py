@@ -100,6 +100,7 @@ def run_planned_episode(
     video: VideoRecorder | None = None,
     config: dict[str, Any] | None = None,
     pool=None,
+    condition: str | None = None,
 ) -> EpisodeResult:
     """One episode: the wall budget covers every search and every executed step of the episode.
 
@@ -111,7 +112,7 @@ def run_planned_episode(
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
-    condition = "vvlaps" if value_fn is not None else "vlaps"
+    condition = condition or ("vvlaps" if value_fn is not None else "vlaps")
     sim.reset(init_state)
     if hasattr(policy, "reset"):
         policy.reset(seed)  # a stochastic policy's episode must not depend on what it did before

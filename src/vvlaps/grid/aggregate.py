@@ -9,7 +9,7 @@ from typing import Any
 from vvlaps.grid.config import CONDITIONS
 
 Column = tuple[str, float | None]  # (condition, budget); the VLA's budget is None
-NAMES = {"vla": "VLA", "vlaps": "VLAPS", "vvlaps": "V-VLAPS"}
+NAMES = {"vla": "VLA", "vlaps": "VLAPS", "vvlaps": "V-VLAPS", "vvlaps-plus": "V-VLAPS+"}
 Z95 = 1.959963984540054
 TIME_PARTS = ("sim", "render", "policy", "value", "tree")
 

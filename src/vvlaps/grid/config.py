@@ -19,8 +19,13 @@ from typing import Any
 
 from vvlaps.errors import ConfigError
 
-CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps")
-PLANNED: frozenset[str] = frozenset({"vlaps", "vvlaps"})
+CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps", "vvlaps-plus")
+PAPER_CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps")  # the paper's three, the default
+PLANNED: frozenset[str] = frozenset({"vlaps", "vvlaps", "vvlaps-plus"})
+VALUED: frozenset[str] = frozenset({"vvlaps", "vvlaps-plus"})  # conditions that read a value head
+# Conditions with a search preset of their own (the grid's `search` overrides still apply on top of it); the
+# others use the grid's `search_preset`.
+CONDITION_PRESETS: dict[str, str] = {"vvlaps-plus": "vvlaps-plus"}
 BACKENDS: tuple[str, ...] = ("local", "ray")
 # Not part of the config hash: they change how a grid runs, never what an episode does.
 RUNTIME_FIELDS: frozenset[str] = frozenset({"db", "backend", "address", "workers", "retries", "threads"})
@@ -37,7 +42,8 @@ class GridConfig:
     Attributes:
         name: a label for reports and the progress view.
         policy: a registry spec (``compact`` = the shipped checkpoint, ``compact:DIR``, ``octo:PATH``, ``expert``).
-        conditions: any of ``vla``, ``vlaps``, ``vvlaps``.
+        conditions: any of ``vla``, ``vlaps``, ``vvlaps`` (the default three) and ``vvlaps-plus`` (V-VLAPS with the
+            `vvlaps-plus` search preset).
         suites: LIBERO suites.
         tasks: the task selection used for every suite without an entry in ``suite_tasks``.
         suite_tasks: per-suite task selections (the paper: ``{libero_90: {sample: 10, seed: 0}}``).
@@ -58,7 +64,7 @@ class GridConfig:
 
     name: str = "grid"
     policy: str = "compact"
-    conditions: tuple[str, ...] = CONDITIONS
+    conditions: tuple[str, ...] = PAPER_CONDITIONS
     suites: tuple[str, ...] = ("libero_object",)
     tasks: TaskSelection = "all"
     suite_tasks: dict[str, TaskSelection] = field(default_factory=dict)
@@ -175,7 +181,7 @@ def paper_grid() -> GridConfig:
 
     return GridConfig(
         name="paper",
-        conditions=CONDITIONS,
+        conditions=PAPER_CONDITIONS,
         suites=SUITES,
         tasks="all",
         suite_tasks={"libero_90": {"sample": 10, "seed": 0}},
@@ -198,7 +204,22 @@ def smoke_grid() -> GridConfig:
     )
 
 
-GRID_PRESETS = {"paper": paper_grid, "smoke": smoke_grid}
+def budget_curve_grid() -> GridConfig:
+    """Success vs budget (the deep-search experiment): the weak libero_object bundle, tasks 0–9 × init states 0–4,
+    VLA, VLAPS, V-VLAPS and V-VLAPS+ at 20, 60 and 180 s (widen init_states to 0-9 when time allows)."""
+    return GridConfig(
+        name="budget-curve",
+        policy="compact:libero_object_weak",
+        conditions=CONDITIONS,
+        suites=("libero_object",),
+        tasks="all",
+        init_states="0-4",
+        budgets=(20.0, 60.0, 180.0),
+        search_preset="paper",
+    )
+
+
+GRID_PRESETS = {"paper": paper_grid, "smoke": smoke_grid, "budget-curve": budget_curve_grid}
 
 
 def get_grid_preset(name: str) -> GridConfig:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from vvlaps.errors import ConfigError
-from vvlaps.grid.config import PLANNED, GridConfig, select_tasks
+from vvlaps.grid.config import CONDITION_PRESETS, PLANNED, VALUED, GridConfig, select_tasks
 from vvlaps.provenance import config_hash
 
 FORMAT = "vvlaps-grid/1"
@@ -39,6 +39,7 @@ class RunSpec:
     max_steps: int | None
     library: str | None
     search: str  # the SearchConfig as sorted JSON (a dict would make the frozen dataclass unhashable)
+    condition_search: tuple[tuple[str, str], ...]  # (condition, JSON) for conditions with their own preset
     value_heads: tuple[tuple[str, str], ...]  # (suite, directory)
     search_workers: int
     videos: bool
@@ -46,6 +47,9 @@ class RunSpec:
 
     def value_head(self, suite: str) -> str:
         return dict(self.value_heads)[suite]
+
+    def search_for(self, condition: str) -> str:
+        return dict(self.condition_search).get(condition, self.search)
 
 
 @dataclass(frozen=True)
@@ -147,12 +151,17 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
     first = get_task(cfg.suites[0], tasks[cfg.suites[0]][0])
     policy = make_policy(cfg.policy, first)
     planned = [c for c in cfg.conditions if c in PLANNED]
-    if "vvlaps" in cfg.conditions and policy.readout_dim == 0:
-        raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", "drop vvlaps")
+    valued = [c for c in cfg.conditions if c in VALUED]
+    if valued and policy.readout_dim == 0:
+        raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", f"drop {', '.join(valued)}")
     render = cfg.render or default_render_mode(policy)
-    search = (
-        get_preset(cfg.search_preset).replace(**parse_overrides([f"{k}={v}" for k, v in cfg.search.items()])).to_json()
-    )
+    overrides = parse_overrides([f"{k}={v}" for k, v in cfg.search.items()])
+    search = get_preset(cfg.search_preset).replace(**overrides).to_json()
+    condition_search = {
+        c: get_preset(CONDITION_PRESETS[c]).replace(**overrides).to_json()
+        for c in cfg.conditions
+        if c in CONDITION_PRESETS
+    }
     library = lib_fp = None
     if planned:
         from vvlaps.search.library import NAMED_LIBRARIES, ChunkLibrary, named_library_path
@@ -163,7 +172,7 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         ChunkLibrary.load(library)  # a broken library fails here, not in every worker
         lib_fp = fingerprint(Path(library).with_suffix(".npy"))
     value_heads: dict[str, dict[str, str]] = {}
-    if "vvlaps" in cfg.conditions:
+    if valued:
         from vvlaps.value import load_value_head
 
         for s in cfg.suites:
@@ -187,8 +196,9 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         for s in cfg.suites:
             st = dict(base)
             if c in PLANNED:  # the VLA's results do not depend on search, library or value head
-                st |= {"search": search, "library": lib_fp, "search_workers": cfg.search_workers}
-            if c == "vvlaps":
+                st |= {"search": condition_search.get(c, search), "library": lib_fp}
+                st["search_workers"] = cfg.search_workers
+            if c in VALUED:
                 st["value_head"] = value_heads[s]["fingerprint"]
             settings[c][s] = {"settings": st, "hash": config_hash(st)}
     resolved = {
@@ -199,6 +209,7 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         "tasks": tasks,
         "init_states": inits,
         "search": search,
+        "condition_search": condition_search,
         "library": {"path": library, "fingerprint": lib_fp},
         "value_heads": value_heads,
         "settings": settings,
@@ -220,6 +231,9 @@ def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
         max_steps=g["max_steps"],
         library=resolved["library"]["path"],
         search=json.dumps(resolved["search"], sort_keys=True),
+        condition_search=tuple(
+            sorted((c, json.dumps(s, sort_keys=True)) for c, s in resolved.get("condition_search", {}).items())
+        ),
         value_heads=tuple(sorted((s, v["path"]) for s, v in resolved["value_heads"].items())),
         search_workers=g["search_workers"],
         videos=bool(g["videos"]),

@@ -21,7 +21,7 @@ from vvlaps.grid.aggregate import (
 )
 from vvlaps.io import atomic_path
 
-COLORS = {"vla": "#6e7781", "vlaps": "#2d6cdf", "vvlaps": "#d1490b"}
+COLORS = {"vla": "#6e7781", "vlaps": "#2d6cdf", "vvlaps": "#d1490b", "vvlaps-plus": "#1a7f37"}
 PART_COLORS = {
     "sim": "#2d6cdf",
     "render": "#8250df",
@@ -66,10 +66,11 @@ def success_vs_budget(rows: list[dict[str, Any]], path: Path) -> None:
     budgets = sorted({r["budget_s"] for r in rows if r["budget_s"] is not None})
     lo_x, hi_x = (budgets[0], budgets[-1]) if budgets else (0.0, 1.0)
     pad = 0.15 * (hi_x - lo_x) or 0.3 * (lo_x or 1.0)
-    dodge = {"vlaps": -0.04 * (hi_x - lo_x + 2 * pad), "vvlaps": 0.04 * (hi_x - lo_x + 2 * pad)}
+    width = hi_x - lo_x + 2 * pad
+    dodge = {"vlaps": -0.045 * width, "vvlaps": -0.015 * width, "vvlaps-plus": 0.03 * width}
     for ax, (title, prow) in zip(axes[0], panels, strict=True):
         cols = by_column(prow)
-        for cond in ("vlaps", "vvlaps"):
+        for cond in ("vlaps", "vvlaps", "vvlaps-plus"):
             pts = [(b, *rate(cols[(cond, b)])) for b in budgets if cols.get((cond, b))]
             if not pts:
                 continue

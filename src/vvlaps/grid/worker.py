@@ -56,10 +56,11 @@ def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local
         res = run_episode(sim, policy, job.init_state, seed=job.seed, video=video)
     else:
         from vvlaps.eval.planning import run_planned_episode
+        from vvlaps.grid.config import VALUED
         from vvlaps.search.config import SearchConfig
 
-        cfg = SearchConfig(**json.loads(spec.search))
-        value_fn = worker_value_head(spec.value_head(job.suite)) if job.condition == "vvlaps" else None
+        cfg = SearchConfig(**json.loads(spec.search_for(job.condition)))
+        value_fn = worker_value_head(spec.value_head(job.suite)) if job.condition in VALUED else None
         res = run_planned_episode(
             sim,
             policy,
@@ -71,6 +72,7 @@ def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local
             workers=spec.search_workers,
             seed=job.seed,
             video=video,
+            condition=job.condition,
         )
     if video is not None:
         video.save()
