@@ -96,7 +96,14 @@ def per_task_section(rows: list[dict[str, Any]], suites: list[str]) -> Section:
     return sec
 
 
-def failure_section(rows: list[dict[str, Any]]) -> Section:
+# The tasks of the paper's failure-mode analysis (its §5.3, libero_object tasks 6–8).
+CASE_STUDY_TASKS = (6, 7, 8)
+
+
+def failure_section(rows: list[dict[str, Any]], tasks: tuple[int, ...] | None = None) -> Section:
+    """The failure-mode table; with ``tasks``, only those tasks' episodes (the paper's case-study tasks)."""
+    if tasks is not None:
+        rows = [r for r in rows if r["task_id"] in tasks]
     table = Table(
         [
             "suite",
@@ -126,6 +133,11 @@ def failure_section(rows: list[dict[str, Any]]) -> Section:
             table.rows.append(row(suite, col, [r for r in crs if r["suite"] == suite]))
         table.rows.append(row("all suites", col, crs))
         table.total_rows = (*table.total_rows, len(table.rows) - 1)
+    if tasks is not None:
+        ids = ", ".join(map(str, tasks))
+        return Section(f"Failure modes on tasks {ids}", anchor="failures-case-study").add(
+            f"The same table for tasks {ids} only (the tasks of the paper's failure-mode analysis).", table
+        )
     return Section("Failure modes", anchor="failures").add(
         "A root-level timeout is a failed episode whose budget ran out inside its first search (the search never "
         "left the root: the paper's main failure mode). Fraction = root-level timeouts / failures.",
@@ -146,6 +158,8 @@ def search_section(rows: list[dict[str, Any]]) -> Section:
             "deepest",
             "sim steps / episode",
             "searches solved",
+            "ψ(VLA chunk) at root",
+            "root Q_θ min / max",
             "wall s / episode",
         ],
         [],
@@ -166,6 +180,8 @@ def search_section(rows: list[dict[str, Any]]) -> Section:
                 str(max((d.get("max_depth", 0) for d in ds), default=0)) if planned else "—",
                 _f(mean([r["sim_steps"] for r in crs]), 0) if planned else "—",
                 f"{sum(bool(d.get('solved')) for d in ds)}/{len(ds)}" if planned else "—",
+                _f(mean([d["root_psi_vla"] for d in ds if d.get("root_psi_vla") is not None]), 3) if planned else "—",
+                _root_range(ds) if planned else "—",
                 _f(mean([r["wall_time_s"] for r in crs])),
             ]
         )
@@ -184,6 +200,13 @@ def search_section(rows: list[dict[str, Any]]) -> Section:
     return sec.add(
         Image("search_depth.png", "search depth distribution"), Image("time_split.png", "time split per condition")
     )
+
+
+def _root_range(ds: list[dict[str, Any]]) -> str:
+    """Mean over searches of the lowest and highest Q_θ among the root's children ("—" without a value head)."""
+    lo = [d["value_spread"]["root_min"] for d in ds if (d.get("value_spread") or {}).get("root_min") is not None]
+    hi = [d["value_spread"]["root_max"] for d in ds if (d.get("value_spread") or {}).get("root_max") is not None]
+    return f"{_f(mean(lo), 3)} / {_f(mean(hi), 3)}" if lo else "—"
 
 
 def value_dataset_rows(heads: list[str | Path], data: list[str | Path]) -> tuple[list[list[str]], list[str]]:
@@ -364,6 +387,7 @@ def build_report(
         success_section(rows),
         per_task_section(rows, task_suites or suites_in(rows)),
         failure_section(rows),
+        *([failure_section(rows, CASE_STUDY_TASKS)] if any(r["task_id"] in CASE_STUDY_TASKS for r in rows) else []),
         search_section(rows),
         value_section(heads, list(value_data or [])),
         video_section(rows, out),
