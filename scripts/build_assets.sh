@@ -6,7 +6,7 @@
 set -euo pipefail
 OUT=${OUT:-build/assets}
 SUITE=libero_object
-mkdir -p "$OUT"
+mkdir -p "$OUT/reports"  # vvlaps creates the files and folders it is given, not their parents
 vvlaps demos generate --suite $SUITE --per-task 50 --render fast --seed 0 --out "$OUT/object_fast_50.hdf5"
 vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object" --steps 10000 --seed 0
 # Deliberately weaker, for planning experiments: 1 demonstration per task, 700 steps on 1 thread (the step count

@@ -1,6 +1,8 @@
 """The `vvlaps` command. Thin: it parses arguments, then calls the layers.
 
-Every sub-command lives in a module of this package with a ``register(sub)`` that adds its parser.
+Every sub-command lives in a module of this package with a ``register(sub)`` that adds its parser. Bad input
+gives one line, ``error: ...``, and exit status 2, before any work starts: argparse's own errors too (see
+`vvlaps.cli.args`, which holds the argument types and the checks of output paths).
 """
 
 from __future__ import annotations
@@ -14,8 +16,9 @@ from vvlaps.errors import VvlapsError
 
 def build_parser() -> argparse.ArgumentParser:
     from vvlaps.cli import compare, data, episodes, grid, train
+    from vvlaps.cli.args import Parser
 
-    p = argparse.ArgumentParser(prog="vvlaps", description="Test-time search over VLA policies in LIBERO.")
+    p = Parser(prog="vvlaps", description="Test-time search over VLA policies in LIBERO.")
     sub = p.add_subparsers(dest="command", required=True)
     for module in (episodes, compare, data, train, grid):
         module.register(sub)

@@ -6,3 +6,24 @@ from __future__ import annotations
 def policy_spec(text: str) -> str:
     """A bare checkpoint directory means the compact VLA stored there."""
     return text if ":" in text or text in ("compact", "expert") else f"compact:{text}"
+
+
+def planning_inputs(
+    policy, library: str | None, value: str | None, preset: str, search: list[str] | None, vvlaps: bool
+):
+    """(library, search config, value head or None) for a planned episode, loaded and checked against the policy:
+    a library or a value head that does not fit fails here, before any env is built or episode run."""
+    from vvlaps.policies.registry import default_library, default_value_head
+    from vvlaps.search.config import get_preset, parse_overrides
+    from vvlaps.search.library import ChunkLibrary
+    from vvlaps.search.mcts import check_fit
+
+    cfg = get_preset(preset).replace(**parse_overrides(search))
+    lib = ChunkLibrary.load(library or default_library(policy))
+    value_fn = None
+    if vvlaps:
+        from vvlaps.value import load_value_head
+
+        value_fn = load_value_head(value or default_value_head(policy))
+    check_fit(policy, lib, value_fn, cfg)
+    return lib, cfg, value_fn

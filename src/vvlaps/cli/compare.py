@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from vvlaps.cli.common import policy_spec
+from vvlaps.cli.args import nonneg_int, output_file, positive_float, positive_int, search_option
+from vvlaps.cli.common import planning_inputs, policy_spec
 
 
 def _summary(res) -> dict[str, Any]:
@@ -35,23 +36,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from vvlaps.eval.runner import run_episode
     from vvlaps.eval.video import VideoRecorder
     from vvlaps.io import write_json
-    from vvlaps.policies.registry import default_library, default_render_mode, default_value_head, make_policy
+    from vvlaps.policies.registry import default_render_mode, make_policy
     from vvlaps.provenance import provenance
-    from vvlaps.search.config import get_preset, parse_overrides
-    from vvlaps.search.library import ChunkLibrary
+    from vvlaps.search.mcts import check_fit
     from vvlaps.sim import make_simulator
     from vvlaps.sim.gl import probe
     from vvlaps.sim.suites import get_task
-    from vvlaps.value import load_value_head
 
     task = get_task(args.suite, args.task)
     task.init_state(args.init_state)
     policy = make_policy(policy_spec(args.policy), task, seed=args.seed)
     if policy.readout_dim == 0:
         raise ConfigError(f"{policy.name} has no readout", "compare needs a VLA (V-VLAPS reads its readout)")
-    library = ChunkLibrary.load(args.library or default_library(policy))
-    value_fn = load_value_head(args.value or default_value_head(policy))
-    cfg = get_preset(args.preset).replace(**parse_overrides(args.search))
+    library, cfg, value_fn = planning_inputs(policy, args.library, args.value, args.preset, args.search, vvlaps=True)
+    check_fit(policy, cfg=cfg)  # the VLAPS episode runs without the head: leaf_eval=value would fail it
     if args.video:
         VideoRecorder(args.video)  # validates the path now
         probe()
@@ -133,13 +131,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--suite", default="libero_object")
     c.add_argument("--task", type=int, default=0)
     c.add_argument("--init-state", type=int, default=0)
-    c.add_argument("--budget", type=float, default=120.0, help="wall budget of each planned episode (s)")
-    c.add_argument("--workers", type=int, default=1)
+    c.add_argument("--budget", type=positive_float, default=120.0, help="wall budget of each planned episode (s)")
+    c.add_argument("--workers", type=positive_int, default=1)
     c.add_argument("--preset", default="paper")
-    c.add_argument("--search", nargs="*", metavar="KEY=VALUE")
+    c.add_argument("--search", nargs="*", type=search_option, metavar="KEY=VALUE")
     c.add_argument("--library", help="default: the one shipped with the policy")
     c.add_argument("--value", help="default: the value head shipped with the policy")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--video", help="mp4 of the V-VLAPS episode")
-    c.add_argument("--out", help="JSON with the three episode records")
+    c.add_argument("--seed", type=nonneg_int, default=0)
+    c.add_argument("--video", type=output_file, help="mp4 of the V-VLAPS episode (its folder must exist)")
+    c.add_argument("--out", type=output_file, help="JSON with the three episode records (its folder must exist)")
     c.set_defaults(func=_cmd_compare)

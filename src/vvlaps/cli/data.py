@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import argparse
 
+from vvlaps.cli.args import discount, input_file, nonneg_float, nonneg_int, output_file, positive_int
 from vvlaps.cli.common import policy_spec
 
 
 def _cmd_demos_generate(args: argparse.Namespace) -> int:
     from vvlaps.data.demos import generate_demos
-    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.eval.parallel import ids_or_all
     from vvlaps.sim.suites import num_tasks
 
-    n = num_tasks(args.suite)
-    tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))
+    tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     counts = generate_demos(
         args.suite,
         tasks,
@@ -68,11 +68,10 @@ def _cmd_demos_info(args: argparse.Namespace) -> int:
 
 def _cmd_collect(args: argparse.Namespace) -> int:
     from vvlaps.data.rollouts import collect_rollouts
-    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.eval.parallel import ids_or_all, parse_ids
     from vvlaps.sim.suites import get_task, num_tasks
 
-    n = num_tasks(args.suite)
-    tasks = parse_ids(args.tasks, n, "task id") if args.tasks else list(range(n))
+    tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     inits = parse_ids(args.init_states, get_task(args.suite, tasks[0]).num_init_states, "init-state id")
     spec = policy_spec(args.policy)
     summary = collect_rollouts(
@@ -82,7 +81,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         inits,
         args.episodes_per_state,
         args.out,
-        gamma=args.gamma,
+        gamma=args.gamma_per_decision,
         noise=args.noise,
         render=args.render,
         workers=args.workers,
@@ -139,22 +138,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     g = dm.add_parser("generate", help="scripted-expert demos from seeded random resets (LIBERO hdf5 layout)")
     g.add_argument("--suite", default="libero_object")
     g.add_argument("--tasks", help="task ids, e.g. 0-9 (default: all)")
-    g.add_argument("--per-task", type=int, default=50, help="successful demos per task")
+    g.add_argument("--per-task", type=positive_int, default=50, help="successful demos per task")
     g.add_argument(
         "--render",
         default="fast",
         choices=["exact", "fast"],
         help="render mode of the recorded images; train and run the policy in the same mode",
     )
-    g.add_argument("--image-size", type=int, default=128)
-    g.add_argument("--noise", type=float, default=0.0, help="std of Gaussian noise on the expert's actions")
-    g.add_argument("--seed", type=int, default=0, help="base seed of the random resets")
-    g.add_argument("--workers", type=int, default=2)
+    g.add_argument("--image-size", type=positive_int, default=128)
+    g.add_argument("--noise", type=nonneg_float, default=0.0, help="std of Gaussian noise on the expert's actions")
+    g.add_argument("--seed", type=nonneg_int, default=0, help="base seed of the random resets")
+    g.add_argument("--workers", type=positive_int, default=2)
     g.add_argument("--keep-parts", action="store_true", help="keep the per-episode shards after merging")
-    g.add_argument("--out", required=True)
+    g.add_argument("--out", type=output_file, required=True, help="the .hdf5 to write (its folder must exist)")
     g.set_defaults(func=_cmd_demos_generate)
     i = dm.add_parser("info", help="counts and lengths per task")
-    i.add_argument("file")
+    i.add_argument("file", type=input_file)
     i.set_defaults(func=_cmd_demos_info)
 
     co = sub.add_parser("collect", help="plain VLA rollouts with readouts and Monte Carlo targets (resumable)")
@@ -162,39 +161,50 @@ def register(sub: argparse._SubParsersAction) -> None:
     co.add_argument("--suite", default="libero_object")
     co.add_argument("--tasks", help="task ids (default: all)")
     co.add_argument("--init-states", default="0,3,6,9", help="the paper's value-data init states")
-    co.add_argument("--episodes-per-state", type=int, default=10)
-    co.add_argument("--gamma", type=float, default=0.99, help="discount per decision step of G_t")
+    co.add_argument("--episodes-per-state", type=positive_int, default=10)
+    co.add_argument(
+        "--gamma-per-decision",
+        type=discount,
+        default=0.99,
+        help="discount of G_t per decision (one chunk), not per control step",
+    )
+    co.add_argument(  # the flag's old name, kept working
+        "--gamma", type=discount, dest="gamma_per_decision", default=argparse.SUPPRESS, help=argparse.SUPPRESS
+    )
     co.add_argument(
         "--noise",
-        type=float,
+        type=nonneg_float,
         default=0.05,
         help="std of the seeded noise on executed arm actions for episodes k >= 1 (k = 0 is noise-free)",
     )
     co.add_argument("--render", choices=["exact", "fast"], help="default: the policy's training render mode")
-    co.add_argument("--workers", type=int, default=2)
-    co.add_argument("--out", required=True)
+    co.add_argument("--workers", type=positive_int, default=2)
+    co.add_argument("--out", type=output_file, required=True, help="the .h5 to write (its folder must exist)")
     co.set_defaults(func=_cmd_collect)
 
     vd = sub.add_parser("value-data", help="value datasets").add_subparsers(dest="vd_command", required=True)
     vi = vd.add_parser("info", help="the paper's dataset table: raw, % zero, balanced, train, val")
-    vi.add_argument("file")
+    vi.add_argument("file", type=input_file)
     vi.set_defaults(func=_cmd_value_data_info)
 
     bl = sub.add_parser("build-library", help="k-medoids action-chunk library from successful rollouts")
     bl.add_argument(
         "--rollouts",
         nargs="+",
+        type=input_file,
         required=True,
         help="LIBERO-layout .hdf5 files (demos or collected rollouts) or `vvlaps run --out` .json files",
     )
-    bl.add_argument("--k", type=int, default=2000, help="number of medoids (the paper: 2000)")
-    bl.add_argument("--chunk-len", type=int, default=4)
+    bl.add_argument("--k", type=positive_int, default=2000, help="number of medoids (the paper: 2000)")
+    bl.add_argument("--chunk-len", type=positive_int, default=4)
     bl.add_argument(
         "--max-points",
-        type=int,
+        type=positive_int,
         default=10_000,
         help="FasterPAM needs all pairwise distances: cluster at most this many chunks (seeded sample)",
     )
-    bl.add_argument("--seed", type=int, default=0)
-    bl.add_argument("--out", required=True, help="output path (.npy; the .json metadata goes beside it)")
+    bl.add_argument("--seed", type=nonneg_int, default=0)
+    bl.add_argument(
+        "--out", type=output_file, required=True, help="output path (.npy; the .json metadata goes beside it)"
+    )
     bl.set_defaults(func=_cmd_build_library)

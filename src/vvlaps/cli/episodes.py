@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from vvlaps.cli.common import policy_spec
+from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int, search_option
+from vvlaps.cli.common import planning_inputs, policy_spec
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -100,23 +101,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _planning_setup(args: argparse.Namespace, policy):
     """(library, search config, value fn or None) for --planner vlaps|vvlaps, validated before any env is built."""
     from vvlaps.errors import ConfigError
-    from vvlaps.policies.registry import default_library, default_value_head
-    from vvlaps.search.config import get_preset, parse_overrides
-    from vvlaps.search.library import ChunkLibrary
-    from vvlaps.value import load_value_head
 
     if policy.readout_dim == 0 and args.planner == "vvlaps":
         raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", "use --planner vlaps")
-    if args.budget is None or args.budget <= 0:
+    if args.budget is None:  # its type already rejects <= 0, NaN and inf
         raise ConfigError("--planner needs a positive --budget in seconds", "e.g. --budget 600 (the paper's)")
-    if args.workers < 1:
-        raise ConfigError(f"--workers must be at least 1, got {args.workers}")
-    library = ChunkLibrary.load(args.library or default_library(policy))
-    cfg = get_preset(args.preset).replace(**parse_overrides(args.search))
-    value_fn = None
-    if args.planner == "vvlaps":
-        value_fn = load_value_head(args.value or default_value_head(policy))
-    return library, cfg, value_fn
+    return planning_inputs(policy, args.library, args.value, args.preset, args.search, args.planner == "vvlaps")
 
 
 def _cmd_experts_eval(args: argparse.Namespace) -> int:
@@ -124,15 +114,13 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
-    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.eval.parallel import ids_or_all, parse_ids
     from vvlaps.io import write_json
     from vvlaps.policies.experts import ScriptedExpert
     from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task, num_tasks
 
-    tasks = (
-        parse_ids(args.tasks, num_tasks(args.suite), "task id") if args.tasks else list(range(num_tasks(args.suite)))
-    )
+    tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     specs = {t: get_task(args.suite, t) for t in tasks}
     ScriptedExpert(specs[tasks[0]])  # fails fast, in one line, for a suite without an expert
     if args.init_states is not None:
@@ -196,7 +184,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from vvlaps.eval.parallel import parse_ids
+    from vvlaps.eval.parallel import ids_or_all, parse_ids
     from vvlaps.eval.policy_eval import PolicyJob, evaluate_policy
     from vvlaps.io import write_json
     from vvlaps.policies.registry import default_render_mode, make_policy
@@ -204,13 +192,11 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     from vvlaps.sim.suites import get_task, num_tasks
 
     spec = policy_spec(args.policy)
-    tasks = (
-        parse_ids(args.tasks, num_tasks(args.suite), "task id") if args.tasks else list(range(num_tasks(args.suite)))
-    )
+    tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     first = get_task(args.suite, tasks[0])
     policy = make_policy(spec, first)
     render = args.render or default_render_mode(policy)
-    if args.random_resets:
+    if args.random_resets is not None:
         # Seeds disjoint from the demonstrations' (attempt_seed(base, t, k) < 10^8 for demo --seed 0–9).
         jobs = [
             PolicyJob(args.suite, t, -1, spec, render, args.seed, reset_seed=args.reset_seed + t * 1000 + k)
@@ -219,7 +205,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
         ]
         starts = f"{args.random_resets} random resets per task (seeds from {args.reset_seed})"
     else:
-        init_states = args.init_states or "0-9"
+        init_states = "0-9" if args.init_states is None else args.init_states
         inits = parse_ids(init_states, first.num_init_states, "init-state id")
         jobs = [PolicyJob(args.suite, t, i, spec, render, args.seed) for t in tasks for i in inits]
         starts = f"init states {init_states}"
@@ -291,21 +277,25 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=["libero", "vlaps"],
         help="max_steps per suite: LIBERO's standard or the public VLAPS code's",
     )
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=nonneg_int, default=0)
     r.add_argument(
         "--planner",
         default="none",
         choices=["none", "vlaps", "vvlaps"],
         help="none: the reactive VLA; vlaps: MCTS with VLA priors; vvlaps: plus the value head",
     )
-    r.add_argument("--budget", type=float, help="wall-time budget of the whole episode in seconds (planners)")
-    r.add_argument("--workers", type=int, default=1, help="simulator worker processes for the search (1: in-process)")
+    r.add_argument("--budget", type=positive_float, help="wall-time budget of the whole episode in seconds (planners)")
+    r.add_argument(
+        "--workers", type=positive_int, default=1, help="simulator worker processes for the search (1: in-process)"
+    )
     r.add_argument("--preset", default="paper", help="search preset: paper, vlaps-public, reference, debug")
-    r.add_argument("--search", nargs="*", metavar="KEY=VALUE", help="override search options, e.g. c_puct=1.4")
+    r.add_argument(
+        "--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="override search options, e.g. c_puct=1.4"
+    )
     r.add_argument("--library", help="action-chunk library (.npy); default: the one shipped with the policy")
     r.add_argument("--value", help="value head directory (vvlaps); default: the one shipped with the policy")
-    r.add_argument("--video", help="write an mp4 of the episode here")
-    r.add_argument("--out", help="write the episode's JSON record here")
+    r.add_argument("--video", type=output_file, help="write an mp4 of the episode here (its folder must exist)")
+    r.add_argument("--out", type=output_file, help="write the episode's JSON record here (its folder must exist)")
     r.set_defaults(func=_cmd_run)
 
     ex = sub.add_parser("experts", help="scripted experts").add_subparsers(dest="experts_command", required=True)
@@ -314,12 +304,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--tasks", help="task ids, e.g. 0-9 or 0,3 (default: all)")
     group = e.add_mutually_exclusive_group()
     group.add_argument("--init-states", help="fixed init states, e.g. 0-9 (default: random resets)")
-    group.add_argument("--episodes", type=int, default=50, help="seeded random resets per task (default 50)")
-    e.add_argument("--seed", type=int, default=0, help="first random-reset seed")
-    e.add_argument("--noise", type=float, default=0.0, help="std of Gaussian action noise")
+    group.add_argument("--episodes", type=positive_int, default=50, help="seeded random resets per task (default 50)")
+    e.add_argument("--seed", type=nonneg_int, default=0, help="first random-reset seed")
+    e.add_argument("--noise", type=nonneg_float, default=0.0, help="std of Gaussian action noise")
     e.add_argument("--render", default="exact", choices=["exact", "fast"])
-    e.add_argument("--workers", type=int, default=2)
-    e.add_argument("--out", help="write the per-task results as JSON here")
+    e.add_argument("--workers", type=positive_int, default=2)
+    e.add_argument("--out", type=output_file, help="write the per-task results as JSON here")
     e.set_defaults(func=_cmd_experts_eval)
 
     ep = sub.add_parser("eval-policy", help="reactive success on the fixed init states, per task")
@@ -329,11 +319,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     starts = ep.add_mutually_exclusive_group()
     starts.add_argument("--init-states", help="fixed init states, e.g. 0-9 (the default): the evaluation")
     starts.add_argument(
-        "--random-resets", type=int, metavar="N", help="N seeded random resets per task instead: validation"
+        "--random-resets", type=positive_int, metavar="N", help="N seeded random resets per task instead: validation"
     )
-    ep.add_argument("--reset-seed", type=int, default=10**8, help="seed of the first random reset (task t: +1000·t)")
+    ep.add_argument(
+        "--reset-seed", type=nonneg_int, default=10**8, help="seed of the first random reset (task t: +1000·t)"
+    )
     ep.add_argument("--render", choices=["exact", "fast"], help="default: the policy's training render mode")
-    ep.add_argument("--seed", type=int, default=0)
-    ep.add_argument("--workers", type=int, default=2)
-    ep.add_argument("--out", help="write per-task results as JSON here")
+    ep.add_argument("--seed", type=nonneg_int, default=0)
+    ep.add_argument("--workers", type=positive_int, default=2)
+    ep.add_argument("--out", type=output_file, help="write per-task results as JSON here")
     ep.set_defaults(func=_cmd_eval_policy)

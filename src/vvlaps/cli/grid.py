@@ -7,6 +7,8 @@ import signal
 import sys
 import time
 
+from vvlaps.cli.args import check_output_file, nonneg_int, output_dir, positive_float, positive_int, search_option
+
 
 def _grid_config(args: argparse.Namespace):
     """Preset (base) < YAML file < flags: a flag always wins, so a YAML grid can be narrowed for a quick look."""
@@ -40,9 +42,14 @@ def _grid_config(args: argparse.Namespace):
 
 def _value_heads(text: str) -> str | dict[str, str]:
     """``DIR`` (every suite) or ``libero_object=DIR,libero_goal=DIR2``."""
+    from vvlaps.errors import ConfigError
+
     if "=" not in text:
         return text
-    return dict(item.split("=", 1) for item in text.split(",") if item)
+    items = [item.split("=", 1) for item in text.split(",") if item]
+    if any(len(kv) != 2 or not all(kv) for kv in items):
+        raise ConfigError(f"bad --value-head '{text}'", "write DIR, or suite=DIR,suite=DIR")
+    return dict(items)
 
 
 def _raise_interrupt(signum, frame) -> None:
@@ -55,6 +62,7 @@ def _cmd_grid(args: argparse.Namespace) -> int:
     cfg = _grid_config(args)
     if args.dry_run:
         return _dry_run(cfg, GridPlan.build(cfg))
+    check_output_file(cfg.db, "--db")  # from a flag, a YAML file or a preset: checked before anything runs
     signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill` stops as cleanly as Ctrl-C: the run is marked
     try:
         out = run_grid(cfg, every_s=args.progress_every, live=False if args.no_live else None)
@@ -116,7 +124,7 @@ def _cmd_grid_status(args: argparse.Namespace) -> int:
         print(f"run {run['run_id']} ({run['backend']}, {run['workers']} workers): {state}")
     with ResultStore(args.db) as store:
         errors = store.errors()
-    for e in errors[-args.errors :]:
+    for e in errors[len(errors) - min(args.errors, len(errors)) :]:  # [-0:] would be all of them
         j = e["job"]
         last = e["error"].strip().splitlines()[-1] if e["error"].strip() else "?"
         print(f"failed: {j['condition']} {j['suite']}/{j['task_id']} init {j['init_state']}: {last}")
@@ -150,9 +158,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--db", help="results store (default results.sqlite)")
     g.add_argument("--backend", choices=["local", "ray"], help="local process pool (default) or Ray")
     g.add_argument("--address", help="Ray cluster address (e.g. auto or ray://host:10001); default: a local Ray")
-    g.add_argument("--workers", type=int, help="episodes in flight (default 2)")
-    g.add_argument("--retries", type=int, help="retries of an episode that raised or lost its worker (default 2)")
-    g.add_argument("--threads", type=int, help="torch threads per worker (default 1)")
+    g.add_argument("--workers", type=positive_int, help="episodes in flight (default 2)")
+    g.add_argument(
+        "--retries", type=nonneg_int, help="retries of an episode that raised or lost its worker (default 2)"
+    )
+    g.add_argument("--threads", type=positive_int, help="torch threads per worker (default 1)")
     g.add_argument("--name", help="the grid's label in reports")
     g.add_argument("--policy", help="policy spec: compact, compact:DIR, octo:PATH, expert")
     g.add_argument("--conditions", help="comma list of vla, vlaps, vvlaps")
@@ -162,28 +172,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--budgets", help="comma list of per-episode budgets in seconds, e.g. 600,1800")
     g.add_argument("--seeds", help="comma list of episode seeds")
     g.add_argument("--search-preset", help="MCTS preset: paper, vlaps-public, reference, debug")
-    g.add_argument("--search", nargs="*", metavar="KEY=VALUE", help="MCTS overrides, e.g. c_puct=1.4")
+    g.add_argument(
+        "--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="MCTS overrides, e.g. c_puct=1.4"
+    )
     g.add_argument("--library", help="action-chunk library (.npy)")
     g.add_argument("--value-head", help="value head DIR for every suite, or suite=DIR,suite=DIR")
     g.add_argument("--render", choices=["exact", "fast"])
     g.add_argument("--limits", choices=["libero", "vlaps"])
-    g.add_argument("--max-steps", type=int, help="override the suites' step limit (smoke tests only)")
-    g.add_argument("--search-workers", type=int, help="simulator processes per planned episode (default 1)")
+    g.add_argument("--max-steps", type=positive_int, help="override the suites' step limit (smoke tests only)")
+    g.add_argument("--search-workers", type=positive_int, help="simulator processes per planned episode (default 1)")
     g.add_argument("--videos", action="store_true", help="record an mp4 of every episode beside the store")
     g.add_argument("--dry-run", action="store_true", help="print the cells and what is left to run, then stop")
-    g.add_argument("--progress-every", type=float, default=30.0, help="seconds between progress lines (no TTY)")
+    g.add_argument(
+        "--progress-every", type=positive_float, default=30.0, help="seconds between progress lines (no TTY)"
+    )
     g.add_argument("--no-live", action="store_true", help="progress lines even on a terminal")
     g.set_defaults(func=_cmd_grid)
 
     s = sub.add_parser("grid-status", help="progress of a grid from its results store (any process, any time)")
     s.add_argument("--db", required=True)
     s.add_argument("--config-hash", help="a grid config stored in the db (default: that of the latest run)")
-    s.add_argument("--errors", type=int, default=5, help="show the last N failed episodes")
+    s.add_argument("--errors", type=nonneg_int, default=5, help="show the last N failed episodes")
     s.set_defaults(func=_cmd_grid_status)
 
     r = sub.add_parser("report", help="the paper's tables and figures from a results store (markdown + HTML)")
     r.add_argument("--db", required=True)
-    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--out", type=output_dir, required=True, help="output folder (its parent must exist)")
     r.add_argument("--value-head", nargs="*", default=[], help="value head dirs for the dataset table")
     r.add_argument("--value-data", nargs="*", default=[], help="`vvlaps collect` files for the dataset table")
     r.add_argument("--per-task", nargs="*", metavar="SUITE", help="suites with a per-task table (default: all)")

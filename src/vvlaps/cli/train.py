@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from vvlaps.cli.args import fraction, input_file, nonneg_int, output_dir, positive_float, positive_int
 from vvlaps.cli.common import policy_spec
 
 
@@ -58,6 +59,8 @@ def _cmd_train_value(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         seed=args.seed,
         shuffle_targets=args.shuffle_targets,
+        balance_seed=args.balance_seed,
+        split_seed=args.split_seed,
     )
     data = load_value_data(args.data)
     if args.policy:
@@ -71,7 +74,7 @@ def _cmd_train_value(args: argparse.Namespace) -> int:
                 f"the data holds {data.readouts.shape[1]}-d readouts but {pol.name} emits {pol.readout_dim}-d ones",
                 "collect with this policy",
             )
-    prep = prepare(data)
+    prep = prepare(data, balance_seed=cfg.balance_seed, split_seed=cfg.split_seed)
     _, rec = train_value_head(prep, cfg, out=args.out)
     print(
         f"value head trained on {rec['dataset']['train']} rows in {rec['train_seconds']:.0f} s: val MSE "
@@ -95,32 +98,43 @@ def _cmd_value_report(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     tp = sub.add_parser("train-policy", help="behaviour-clone the compact VLA on LIBERO-layout demos (resumable)")
-    tp.add_argument("--data", nargs="+", required=True, help="hdf5 files (ours or the official LIBERO ones)")
-    tp.add_argument("--out", required=True, help="checkpoint directory; rerun the same command to resume")
-    tp.add_argument("--steps", type=int, default=20_000)
-    tp.add_argument("--batch-size", type=int, default=64)
-    tp.add_argument("--lr", type=float, default=3e-4)
-    tp.add_argument("--seed", type=int, default=0)
-    tp.add_argument("--max-demos-per-task", type=int, help="use at most this many demos per instruction")
-    tp.add_argument("--image-size", type=int, default=128)
-    tp.add_argument("--readout-dim", type=int, default=768)
-    tp.add_argument("--d-model", type=int, default=128)
-    tp.add_argument("--layers", type=int, default=2)
-    tp.add_argument("--checkpoint-every", type=int, default=1000)
-    tp.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
-    tp.add_argument("--stop-after", type=int, help="stop (with a checkpoint) after this many steps of this run")
+    tp.add_argument(
+        "--data", nargs="+", type=input_file, required=True, help="hdf5 files (ours or the official LIBERO ones)"
+    )
+    tp.add_argument(
+        "--out", type=output_dir, required=True, help="checkpoint directory; rerun the same command to resume"
+    )
+    tp.add_argument("--steps", type=positive_int, default=20_000)
+    tp.add_argument("--batch-size", type=positive_int, default=64)
+    tp.add_argument("--lr", type=positive_float, default=3e-4)
+    tp.add_argument("--seed", type=nonneg_int, default=0)
+    tp.add_argument("--max-demos-per-task", type=positive_int, help="use at most this many demos per instruction")
+    tp.add_argument("--image-size", type=positive_int, default=128)
+    tp.add_argument("--readout-dim", type=positive_int, default=768)
+    tp.add_argument("--d-model", type=positive_int, default=128)
+    tp.add_argument("--layers", type=positive_int, default=2)
+    tp.add_argument("--checkpoint-every", type=positive_int, default=1000)
+    tp.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0: torch's default)")
+    tp.add_argument(
+        "--stop-after", type=positive_int, help="stop (with a checkpoint) after this many steps of this run"
+    )
     tp.set_defaults(func=_cmd_train_policy)
 
     tv = sub.add_parser("train-value", help="train a value head on collected rollouts (the paper's recipe)")
     tv.add_argument("--data", required=True, help="a `vvlaps collect` file")
-    tv.add_argument("--out", required=True, help="directory for value_head.safetensors + value_head.json")
+    tv.add_argument(
+        "--out", type=output_dir, required=True, help="directory for value_head.safetensors + value_head.json"
+    )
     tv.add_argument("--policy", help="check the readout dimension against this policy")
-    tv.add_argument("--hidden", type=int, default=3072)
-    tv.add_argument("--lr", type=float, default=1e-4)
-    tv.add_argument("--min-lr-ratio", type=float, default=0.1)
-    tv.add_argument("--batch-size", type=int, default=64)
-    tv.add_argument("--epochs", type=int, default=100, help="0 gives an untrained (random) head: an ablation")
-    tv.add_argument("--seed", type=int, default=0)
+    tv.add_argument("--hidden", type=positive_int, default=3072)
+    tv.add_argument("--lr", type=positive_float, default=1e-4)
+    tv.add_argument("--min-lr-ratio", type=fraction, default=0.1)
+    tv.add_argument("--batch-size", type=positive_int, default=64)
+    tv.add_argument("--epochs", type=nonneg_int, default=100, help="0 gives an untrained (random) head: an ablation")
+    tv.add_argument("--seed", type=nonneg_int, default=0, help="initialisation and batch order")
+    # The paper's preparation (vvlaps.value.dataset): tests check these defaults are its BALANCE_SEED, SPLIT_SEED.
+    tv.add_argument("--balance-seed", type=nonneg_int, default=0, help="seed of the bottom-bin downsampling")
+    tv.add_argument("--split-seed", type=nonneg_int, default=42, help="seed of the 90/10 train/val split")
     tv.add_argument("--shuffle-targets", action="store_true", help="ablation: permute the targets")
     tv.set_defaults(func=_cmd_train_value)
 
@@ -131,7 +145,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     vr.add_argument(
         "--searches",
         nargs="*",
+        type=input_file,
         help="planned-episode JSON records or a grid .sqlite (value spread)",
     )
-    vr.add_argument("--out", required=True, help="output folder (markdown, PNG, JSON)")
+    vr.add_argument("--out", type=output_dir, required=True, help="output folder (markdown, PNG, JSON)")
     vr.set_defaults(func=_cmd_value_report)

@@ -28,21 +28,37 @@ def worker_simulator(suite: str, task_id: int, render: str = "exact", limits: st
 
 
 def parse_ids(text: str, valid: int, what: str) -> list[int]:
-    """``"0-9"``, ``"0,3,6,9"`` or ``"2"`` -> ids, each checked against ``range(valid)``."""
+    """``"0-9"``, ``"0,3,6,9"`` or ``"2"`` -> ids, each checked against ``range(valid)``.
+
+    The one parser of id lists (CLI flags and grid configs): an empty list, a backward range like ``5-2`` or an id
+    listed twice is a mistake, not a request for nothing (or for the same episode twice).
+    """
+    fix = "write e.g. 0-9 or 0,3,6,9"
     ids: list[int] = []
-    try:
-        for part in filter(None, text.split(",")):
-            if "-" in part:
-                a, b = part.split("-", 1)
-                ids.extend(range(int(a), int(b) + 1))
-            else:
-                ids.append(int(part))
-    except ValueError:
-        raise ConfigError(f"bad {what} list '{text}'", "write e.g. 0-9 or 0,3,6,9") from None
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        a, dash, b = part.partition("-")
+        try:
+            lo = int(a)
+            hi = int(b) if dash else lo
+        except ValueError:
+            raise ConfigError(f"bad {what} list '{text}'", fix) from None
+        if hi < lo:
+            raise ConfigError(f"{what} range '{part}' runs backwards", f"write {hi}-{lo}")
+        ids.extend(range(lo, hi + 1))
+    if not ids:
+        raise ConfigError(f"empty {what} list '{text}'", fix)
     bad = [i for i in ids if not 0 <= i < valid]
     if bad:
         raise ConfigError(f"{what} {bad[0]} is out of range", f"valid {what}s are 0-{valid - 1}")
+    if len(set(ids)) < len(ids):
+        twice = next(i for i in ids if ids.count(i) > 1)
+        raise ConfigError(f"{what} {twice} is listed twice in '{text}'", "list each id once")
     return ids
+
+
+def ids_or_all(text: str | None, valid: int, what: str) -> list[int]:
+    """A flag's id list, or every id when the flag is absent (an empty list is an error, not 'all')."""
+    return list(range(valid)) if text is None else parse_ids(text, valid, what)
 
 
 def exit_with_parent(parent: int) -> None:

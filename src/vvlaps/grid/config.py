@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -112,6 +113,7 @@ class GridConfig:
         need(all(b > 0 for b in self.budgets), "budgets must be positive seconds")
         need(len(set(self.budgets)) == len(self.budgets), "a budget is listed twice")
         need(bool(self.seeds) and len(set(self.seeds)) == len(self.seeds), "seeds must be a non-empty distinct list")
+        need(all(s >= 0 for s in self.seeds), "seeds must be >= 0")
         need(self.limits in MAX_STEPS, f"unknown limits '{self.limits}'", f"choose from: {', '.join(MAX_STEPS)}")
         need(self.render in (None, "exact", "fast"), f"unknown render mode '{self.render}'", "exact or fast")
         need(self.max_steps is None or self.max_steps >= 1, "max_steps must be >= 1")
@@ -258,9 +260,12 @@ def _as_list(v: Any, what: str) -> list[Any]:
 
 def _number(v: Any, what: str) -> float:
     try:
-        return float(v)
+        x = float(v)
     except (TypeError, ValueError):
         raise ConfigError(f"grid config: {what} holds {v!r}, not a number") from None
+    if not math.isfinite(x):
+        raise ConfigError(f"grid config: {what} holds {v!r}, not a finite number")
+    return x
 
 
 def _integer(v: Any, what: str) -> int:

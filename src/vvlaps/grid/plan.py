@@ -150,9 +150,8 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
     if "vvlaps" in cfg.conditions and policy.readout_dim == 0:
         raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", "drop vvlaps")
     render = cfg.render or default_render_mode(policy)
-    search = (
-        get_preset(cfg.search_preset).replace(**parse_overrides([f"{k}={v}" for k, v in cfg.search.items()])).to_json()
-    )
+    search_cfg = get_preset(cfg.search_preset).replace(**parse_overrides([f"{k}={v}" for k, v in cfg.search.items()]))
+    search = search_cfg.to_json()
     library = lib_fp = None
     if planned:
         from vvlaps.search.library import NAMED_LIBRARIES, ChunkLibrary, named_library_path
@@ -160,7 +159,10 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         name = cfg.library or default_library(policy)
         named = name in NAMED_LIBRARIES and not Path(name).exists()
         library = str(named_library_path(name) if named else Path(name).resolve())
-        ChunkLibrary.load(library)  # a broken library fails here, not in every worker
+        from vvlaps.search.mcts import check_fit
+
+        # A broken or misfit library, or value-guided options for VLAPS (no head), fail here, not in every worker.
+        check_fit(policy, ChunkLibrary.load(library), cfg=search_cfg if "vlaps" in cfg.conditions else None)
         lib_fp = fingerprint(Path(library).with_suffix(".npy"))
     value_heads: dict[str, dict[str, str]] = {}
     if "vvlaps" in cfg.conditions:

@@ -336,7 +336,6 @@ def build_report(
     if not Path(db).is_file():
         raise ConfigError(f"no results store at {db}", "run `vvlaps grid` first")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     with ResultStore(db) as store:
         rows = store.episodes()
         configs = store.configs()
@@ -352,6 +351,7 @@ def build_report(
             rows = [r for r in rows if r["episode_key"] in keys]
     if not rows:
         raise ConfigError(f"{db} holds no episodes" + (f" for config {config_hash}" if config_hash else ""))
+    out.mkdir(parents=True, exist_ok=True)  # only now: a bad store leaves no empty folder behind
     heads = list(value_heads or [])
     for c in configs:  # the grid's own value heads, when they are still where it found them
         for v in c["resolved"].get("value_heads", {}).values():

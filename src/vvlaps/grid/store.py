@@ -160,6 +160,17 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _store_error(path: Path, exc: sqlite3.DatabaseError) -> Exception:
+    from vvlaps.errors import ConfigError
+
+    if "locked" in str(exc):
+        return ConfigError(
+            f"the results store {path} is locked by another process (another grid running on it?)",
+            "wait for it to finish, or pass another --db",
+        )
+    return ConfigError(f"{path} is not a vvlaps results store (SQLite: {exc})", "pass the .sqlite file a grid wrote")
+
+
 class ResultStore:
     """``with ResultStore(path) as store: ...``; every write method is one transaction."""
 
@@ -168,6 +179,21 @@ class ResultStore:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # isolation_level=None: no implicit transactions; each write below opens and commits its own.
         self.db = sqlite3.connect(self.path, timeout=timeout_s, isolation_level=None)
+        try:
+            self._open()
+        except sqlite3.DatabaseError as exc:  # not SQLite at all, or locked past the timeout
+            self.db.close()
+            raise _store_error(self.path, exc) from None
+        except BaseException:
+            self.db.close()
+            raise
+
+    def _open(self) -> None:
+        from vvlaps.errors import ConfigError
+
+        tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if tables and "meta" not in tables:  # someone else's database: adding our tables would spoil it
+            raise ConfigError(f"{self.path} is an SQLite file but not a vvlaps results store", "pass another --db")
         self.db.row_factory = sqlite3.Row
         self.db.execute("PRAGMA journal_mode=WAL")  # readers (report, grid-status) never block the driver
         self.db.execute("PRAGMA synchronous=FULL")
@@ -182,14 +208,15 @@ class ResultStore:
             )
         version = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0]
         if int(version) != SCHEMA_VERSION:
-            from vvlaps.errors import ConfigError
-
             raise ConfigError(f"{self.path} has results schema {version}; this vvlaps reads {SCHEMA_VERSION}")
 
     @contextmanager
     def _tx(self) -> Iterator[None]:
         # IMMEDIATE takes the write lock up front, so a concurrent writer waits instead of failing mid-way.
-        self.db.execute("BEGIN IMMEDIATE")
+        try:
+            self.db.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise _store_error(self.path, exc) from None
         try:
             yield
         except BaseException:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from vvlaps.errors import ConfigError
@@ -72,7 +73,13 @@ def make_policy(spec: str, task: TaskSpec, seed: int = 0) -> Policy:
         unknown = set(opts) - {"noise"}
         if unknown:
             raise ConfigError(f"unknown expert option(s) {sorted(unknown)}", "the expert takes noise=<std>")
-        return ScriptedExpert(task, action_noise=float(opts.get("noise", 0.0)), seed=seed)
+        try:
+            noise = float(opts.get("noise", 0.0))
+        except ValueError:
+            noise = math.nan
+        if not (math.isfinite(noise) and noise >= 0):
+            raise ConfigError(f"bad expert noise '{opts['noise']}'", "write a std >= 0, e.g. expert:noise=0.1")
+        return ScriptedExpert(task, action_noise=noise, seed=seed)
     if kind == "compact":
         from vvlaps.policies.compact import CompactPolicy
 

@@ -73,7 +73,10 @@ class ChunkLibrary:
                 f"{path} is not a plain numeric .npy array ({exc})", "libraries are never pickles"
             ) from None
         meta_path = path.with_suffix(".json")
-        meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {"source": str(path)}
+        try:
+            meta = json.loads(meta_path.read_text()) if meta_path.is_file() else {"source": str(path)}
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise ConfigError(f"{meta_path} (the library's metadata) is not JSON", "rebuild the library") from None
         return cls(chunks, meta)
 
     def save(self, path: str | Path) -> Path:

@@ -60,6 +60,25 @@ class Outcome:
     solution: list[np.ndarray] | None = None
 
 
+def check_fit(policy, library: ChunkLibrary | None = None, value_fn=None, cfg: SearchConfig | None = None) -> None:
+    """The library's chunks and the value head's input must fit the policy (and value-guided options need a head);
+    the CLI and the grid check this before they build an env, MCTS again when it is built."""
+    if library is not None and library.chunk_len != policy.chunk_len:
+        raise ConfigError(
+            f"library chunks have {library.chunk_len} actions, the policy emits {policy.chunk_len}",
+            "build the library from this policy's rollouts",
+        )
+    if value_fn is not None and value_fn.readout_dim != policy.readout_dim:
+        raise ConfigError(
+            f"the value head reads {value_fn.readout_dim}-d readouts but {policy.name} emits "
+            f"{policy.readout_dim}-d ones",
+            "train a value head on this policy's readouts",
+        )
+    needs = cfg.value_options() if cfg is not None else []
+    if needs and value_fn is None:
+        raise ConfigError(f"{', '.join(needs)} need(s) a value head", "pass --value HEAD or use --planner vvlaps")
+
+
 class MCTS:
     """Search from one root state; the caches may be shared across the decisions of an episode."""
 
@@ -73,20 +92,7 @@ class MCTS:
         seed: int = 0,
         caches: SearchCaches | None = None,
     ) -> None:
-        if library.chunk_len != policy.chunk_len:
-            raise ConfigError(
-                f"library chunks have {library.chunk_len} actions, the policy emits {policy.chunk_len}",
-                "build the library from this policy's rollouts",
-            )
-        if value_fn is not None and value_fn.readout_dim != policy.readout_dim:
-            raise ConfigError(
-                f"the value head reads {value_fn.readout_dim}-d readouts but {policy.name} emits "
-                f"{policy.readout_dim}-d ones",
-                "train a value head on this policy's readouts",
-            )
-        needs = cfg.value_options()
-        if needs and value_fn is None:
-            raise ConfigError(f"{', '.join(needs)} need(s) a value head", "pass --value HEAD or use --planner vvlaps")
+        check_fit(policy, library, value_fn, cfg)
         self.policy, self.library, self.cfg, self.pool = policy, library, cfg, pool
         self.value_fn, self.seed = value_fn, seed
         self.caches = caches if caches is not None else SearchCaches(enabled=cfg.use_caches)

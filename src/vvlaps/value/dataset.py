@@ -17,6 +17,7 @@ from vvlaps.errors import ConfigError
 
 N_BINS = 10
 SPLIT_SEED = 42
+BALANCE_SEED = 0
 VAL_FRACTION = 0.1
 
 
@@ -121,7 +122,7 @@ class PreparedValueData:
         }
 
 
-def prepare(data: ValueData, balance_seed: int = 0, split_seed: int = SPLIT_SEED) -> PreparedValueData:
+def prepare(data: ValueData, balance_seed: int = BALANCE_SEED, split_seed: int = SPLIT_SEED) -> PreparedValueData:
     keep = rebalance(data.targets, balance_seed)
     balanced = data.subset(keep)
     tr, va = split(len(balanced), seed=split_seed)

@@ -70,9 +70,13 @@ def load_value_head(path: str | Path) -> ValueHead:
             f"no value head at {root} (needs value_head.json and value_head.safetensors)",
             "train one with `vvlaps train-value`",
         )
-    meta = json.loads(meta_p.read_text())
-    if meta.get("format") != FORMAT:
-        raise ConfigError(f"{meta_p} is not a vvlaps value head (format {meta.get('format')!r})")
+    try:
+        meta = json.loads(meta_p.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        meta = None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        found = f"format {meta.get('format')!r}" if isinstance(meta, dict) else "not a JSON object"
+        raise ConfigError(f"{meta_p} is not a vvlaps value head ({found})")
     head = ValueHead(
         int(meta["readout_dim"]),
         int(meta.get("hidden", 3072)),

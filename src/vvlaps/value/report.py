@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from vvlaps.errors import ConfigError
 from vvlaps.io import atomic_path, write_json
 from vvlaps.value.dataset import ValueData, load_value_data, prepare
 from vvlaps.value.model import ValueHead
@@ -63,6 +64,8 @@ def spread_from_records(paths: list[str | Path]) -> dict[str, Any]:
     """Root vs deeper value spread from planned-episode JSON records or a grid's results store (.sqlite)."""
     root, deeper = [], []
     for p in paths:
+        if not Path(p).is_file():  # a missing .sqlite would otherwise be created, empty
+            raise ConfigError(f"no search record at {p}", "pass `vvlaps run --out` JSON files or a grid .sqlite")
         if str(p).endswith((".sqlite", ".db")):
             from vvlaps.grid.store import ResultStore
 
@@ -70,7 +73,10 @@ def spread_from_records(paths: list[str | Path]) -> dict[str, Any]:
             records = [r for r in store.episodes() if r["condition"] == "vvlaps"]
             store.close()
         else:
-            rec = json.loads(Path(p).read_text())
+            try:
+                rec = json.loads(Path(p).read_text())
+            except (UnicodeDecodeError, json.JSONDecodeError):
+                raise ConfigError(f"{p} is not a JSON episode record", "pass `vvlaps run --out` files") from None
             records = rec if isinstance(rec, list) else rec.get("episodes", [rec])
         for r in records:
             for d in r.get("decision_stats", []):
@@ -107,7 +113,6 @@ def value_report(
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     prep = prepare(load_value_data(data_path))
     const = float(np.mean(prep.train.targets))
     val_pred = head(prep.val.readouts)
@@ -125,6 +130,8 @@ def value_report(
     res["auroc"] = auroc(pred, eval_data.success)
     res["auroc_by_step"] = auroc_by_step(pred, eval_data)
     res["heldout_init_states"] = sorted(set(eval_data.init_state.tolist()))
+    spread = spread_from_records(searches) if searches else None
+    out.mkdir(parents=True, exist_ok=True)  # only now: bad inputs or a mismatched head leave no empty folder
 
     fig, ax = plt.subplots(figsize=(5, 3.2))
     rows = [r for r in res["auroc_by_step"] if r["auroc"] is not None]
@@ -150,8 +157,7 @@ def value_report(
     _savefig(fig, out / "value_vs_steps_to_end.png")
     plt.close(fig)
 
-    if searches:
-        spread = spread_from_records(searches)
+    if spread is not None:
         res["value_spread"] = {k: spread[k] for k in ("root", "deeper")}
         fig, ax = plt.subplots(figsize=(5, 3.2))
         ax.boxplot([spread["root_values"] or [np.nan], spread["deeper_values"] or [np.nan]])

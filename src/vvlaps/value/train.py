@@ -18,7 +18,7 @@ import torch
 
 from vvlaps.errors import ConfigError
 from vvlaps.progress import JobProgress
-from vvlaps.value.dataset import PreparedValueData
+from vvlaps.value.dataset import BALANCE_SEED, SPLIT_SEED, PreparedValueData
 from vvlaps.value.model import ValueHead, save_value_head
 
 
@@ -31,8 +31,8 @@ class ValueTrainConfig:
     epochs: int = 100
     seed: int = 0
     shuffle_targets: bool = False
-    balance_seed: int = 0
-    split_seed: int = 42
+    balance_seed: int = BALANCE_SEED  # recorded, and passed to `prepare` by `vvlaps train-value`
+    split_seed: int = SPLIT_SEED
 
 
 def _mse(head: ValueHead, x: np.ndarray, y: np.ndarray) -> float:
