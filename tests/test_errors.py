@@ -318,13 +318,17 @@ MISFITS = {
     ),
     "run-leaf-eval": (
         ["run", "--planner", "vlaps", "--search", "leaf_eval=value"],
-        "leaf_eval=value needs a value head",
+        "leaf_eval=value need(s) a value head",
     ),
     "compare-library": (["compare", "--library", "{R}/lib3.npy"], "library chunks have 3 actions"),
     "compare-value": (["compare", "--value", "{R}/head16"], "the value head reads 16-d readouts"),
     "grid-library": (
         ["grid", "--conditions", "vlaps", "--library", "{R}/lib3.npy", "--db", "{R}/g.sqlite"],
         "chunks have 3",
+    ),
+    "grid-vlaps-value-options": (
+        ["grid", "--conditions", "vla,vlaps", "--search-preset", "truncated", "--db", "{R}/g.sqlite"],
+        "leaf_eval=truncated need(s) a value head",
     ),
     "head-json": (["run", "--planner", "vvlaps", "--value", "{R}/junk_head"], "is not a vvlaps value head (not a JSON"),
     "library-json": (
@@ -399,4 +403,6 @@ def test_cli_defaults_are_the_layers(tmp_path):
     assert co.noise == DEFAULT_NOISE
     old = p.parse_args(["collect", "--gamma", "0.9", "--out", str(tmp_path / "c.h5")])
     assert old.gamma_per_decision == 0.9, "the old flag name still works"
+    both = p.parse_args(["run", "--search", "prune_top_k=5", "expansion=all"])  # valid together, not one by one
+    assert both.search == ["prune_top_k=5", "expansion=all"]
     assert _tree(tmp_path) == []
