@@ -103,6 +103,19 @@ def test_bad_actions_and_foreign_states(object_sim):
 
 
 # ------------------------------------------------------------------ the CLI: every bad input in one line, exit 2
+def cli(capsys, *argv: str) -> subprocess.CompletedProcess:
+    """`vvlaps ARGV` in this process (what `python -m vvlaps.cli` runs), for the many cases that fail before any
+    import of weight: milliseconds instead of a subprocess's start-up. An unexpected exception fails the test."""
+    from vvlaps.cli import main
+
+    try:
+        rc = main(list(argv))
+    except SystemExit as exc:  # argparse's errors
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(list(argv), rc, out, err)
+
+
 def _tree(root) -> list[str]:
     return sorted(str(p.relative_to(root)) for p in root.rglob("*"))
 
@@ -137,9 +150,10 @@ BAD_VALUES = [
 
 
 @pytest.mark.parametrize(("argv", "fragments"), BAD_VALUES, ids=[" ".join(a) for a, _ in BAD_VALUES])
-def test_bad_numbers_and_choices(tmp_path, argv, fragments):
+def test_bad_numbers_and_choices(tmp_path, monkeypatch, capsys, argv, fragments):
+    monkeypatch.chdir(tmp_path)
     extra = {"run": ["--out", "r.json"], "compare": ["--out", "r.json"], "grid": ["--db", "g.sqlite"]}
-    assert_one_line_error(vvlaps(*argv, *extra.get(argv[0], []), cwd=tmp_path), *fragments)
+    assert_one_line_error(cli(capsys, *argv, *extra.get(argv[0], [])), *fragments)
     assert _tree(tmp_path) == []
 
 
@@ -157,9 +171,10 @@ BAD_IDS = [
 
 
 @pytest.mark.parametrize(("argv", "fragment"), BAD_IDS, ids=[" ".join(a) for a, _ in BAD_IDS])
-def test_bad_id_lists(tmp_path, argv, fragment):
+def test_bad_id_lists(tmp_path, monkeypatch, capsys, argv, fragment):
     """`--tasks ""` used to mean every task, and `5-2` no task at all."""
-    assert_one_line_error(vvlaps(*argv, cwd=tmp_path), fragment)
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(cli(capsys, *argv), fragment)
     assert _tree(tmp_path) == []
 
 
@@ -173,11 +188,11 @@ def test_bad_id_lists(tmp_path, argv, fragment):
         ("gamma=2", "gamma must be in (0, 1]"),  # a range: checked with the preset
     ],
 )
-def test_bad_search_options(tmp_path, option, fragment):
+def test_bad_search_options(tmp_path, capsys, option, fragment):
     out = tmp_path / "x.json"
-    run = vvlaps("run", "--planner", "vlaps", "--budget", "5", "--search", option, "--out", str(out))
+    run = cli(capsys, "run", "--planner", "vlaps", "--budget", "5", "--search", option, "--out", str(out))
     assert_one_line_error(run, fragment)
-    grid = vvlaps("grid", "--preset", "smoke", "--search", "iterations=5", option, "--db", str(tmp_path / "g.sqlite"))
+    grid = cli(capsys, "grid", "--preset", "smoke", "--search", "iterations=5", option, "--db", str(tmp_path / "g.db"))
     assert_one_line_error(grid, fragment)
     assert _tree(tmp_path) == []
 
@@ -203,12 +218,13 @@ DIR_OUTPUTS = {"train-policy", "train-value", "value-report", "report --out"}
 
 
 @pytest.mark.parametrize("command", list(WRITERS))
-def test_unwritable_output_fails_before_any_work(tmp_path, command):
+def test_unwritable_output_fails_before_any_work(tmp_path, monkeypatch, capsys, command):
     """`run --out /no/such/dir/x.json` used to run the whole episode, then raise FileNotFoundError."""
     (tmp_path / "in.h5").touch()
     argv = [a.format(P=str(tmp_path / "no" / "such" / "x.out"), IN=str(tmp_path / "in.h5")) for a in WRITERS[command]]
     before = _tree(tmp_path)
-    assert_one_line_error(vvlaps(*argv, cwd=tmp_path), "the directory", "does not exist; create it first")
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(cli(capsys, *argv), "the directory", "does not exist; create it first")
     assert _tree(tmp_path) == before
 
 
@@ -225,7 +241,7 @@ def test_unwritable_output_fails_before_any_work(tmp_path, command):
         ("grid --db", "unwritable", "cannot write in /proc"),
     ],
 )
-def test_output_path_kinds(tmp_path, command, kind, fragment):
+def test_output_path_kinds(tmp_path, monkeypatch, capsys, command, kind, fragment):
     (tmp_path / "in.h5").touch()
     (tmp_path / "dir").mkdir()
     path = {
@@ -236,28 +252,30 @@ def test_output_path_kinds(tmp_path, command, kind, fragment):
     }[kind]
     argv = [a.format(P=str(path), IN=str(tmp_path / "in.h5")) for a in WRITERS[command]]
     before = _tree(tmp_path)
-    assert_one_line_error(vvlaps(*argv, cwd=tmp_path), fragment)
+    monkeypatch.chdir(tmp_path)
+    assert_one_line_error(cli(capsys, *argv), fragment)
     assert _tree(tmp_path) == before and (tmp_path / "in.h5").stat().st_size == 0
 
 
-def test_grid_db_from_a_config_file_is_checked(tmp_path):
+def test_grid_db_from_a_config_file_is_checked(tmp_path, capsys):
     cfg = tmp_path / "g.yaml"
     cfg.write_text(f"preset: smoke\ndb: {tmp_path / 'results' / 'g.sqlite'}\n")
-    assert_one_line_error(vvlaps("grid", "--config", str(cfg)), "--db", "does not exist; create it first")
+    assert_one_line_error(cli(capsys, "grid", "--config", str(cfg)), "--db", "does not exist; create it first")
     assert _tree(tmp_path) == ["g.yaml"]
 
 
-def test_results_store_that_is_not_one(tmp_path):
+def test_results_store_that_is_not_one(tmp_path, capsys):
     junk = tmp_path / "junk.sqlite"
     junk.write_text("not a database\n")
     for argv in (["report", "--db", str(junk), "--out", str(tmp_path / "rep")], ["grid-status", "--db", str(junk)]):
-        assert_one_line_error(vvlaps(*argv), "junk.sqlite is not a vvlaps results store", "file is not a database")
-    assert_one_line_error(vvlaps("report", "--db", str(tmp_path / "none.sqlite"), "--out", str(tmp_path / "rep")))
+        proc = cli(capsys, *argv)
+        assert_one_line_error(proc, "junk.sqlite is not a vvlaps results store", "file is not a database")
+    assert_one_line_error(cli(capsys, "report", "--db", str(tmp_path / "none.db"), "--out", str(tmp_path / "rep")))
     # Someone else's SQLite file: refused, and left as it was (no vvlaps tables added, journal mode unchanged).
     other = tmp_path / "other.sqlite"
     with sqlite3.connect(other) as db:
         db.execute("CREATE TABLE notes (x)")
-    assert_one_line_error(vvlaps("grid-status", "--db", str(other)), "an SQLite file but not a vvlaps results store")
+    assert_one_line_error(cli(capsys, "grid-status", "--db", str(other)), "an SQLite file but not a vvlaps results")
     with sqlite3.connect(other) as db:
         assert [r[0] for r in db.execute("SELECT name FROM sqlite_master")] == ["notes"]
         assert db.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
@@ -338,6 +356,7 @@ MISFITS = {
 }
 
 
+@pytest.mark.slow  # a model load (and torch) in a subprocess
 @pytest.mark.parametrize(("argv", "fragment"), list(MISFITS.values()), ids=list(MISFITS))
 def test_bad_value_head_or_library_fails_before_any_env(tmp_path, misfits, argv, fragment):
     """With no usable OpenGL the first env would fail: the misfit's error comes first, so none was built."""
@@ -349,6 +368,7 @@ def test_bad_value_head_or_library_fails_before_any_env(tmp_path, misfits, argv,
     assert _tree(tmp_path) == [] and not (misfits / "g.sqlite").exists()
 
 
+@pytest.mark.slow  # a model load (and torch) in a subprocess
 def test_value_report_writes_nothing_on_bad_inputs(tmp_path, misfits):
     from test_value import _synthetic
 
@@ -366,6 +386,7 @@ def test_value_report_writes_nothing_on_bad_inputs(tmp_path, misfits):
     assert not out.exists()
 
 
+@pytest.mark.slow  # a model load (and torch) in a subprocess
 def test_train_value_passes_its_seeds_to_the_preparation(tmp_path):
     """--balance-seed / --split-seed reach `prepare`: the recorded split is the one those seeds give."""
     from test_value import _synthetic
