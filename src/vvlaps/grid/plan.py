@@ -156,7 +156,8 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", f"drop {', '.join(valued)}")
     render = cfg.render or default_render_mode(policy)
     overrides = parse_overrides([f"{k}={v}" for k, v in cfg.search.items()])
-    search = get_preset(cfg.search_preset).replace(**overrides).to_json()
+    search_cfg = get_preset(cfg.search_preset).replace(**overrides)
+    search = search_cfg.to_json()
     condition_search = {
         c: get_preset(CONDITION_PRESETS[c]).replace(**overrides).to_json()
         for c in cfg.conditions
@@ -169,7 +170,10 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         name = cfg.library or default_library(policy)
         named = name in NAMED_LIBRARIES and not Path(name).exists()
         library = str(named_library_path(name) if named else Path(name).resolve())
-        ChunkLibrary.load(library)  # a broken library fails here, not in every worker
+        from vvlaps.search.mcts import check_fit
+
+        # A broken or misfit library, or value-guided options for VLAPS (no head), fail here, not in every worker.
+        check_fit(policy, ChunkLibrary.load(library), cfg=search_cfg if "vlaps" in cfg.conditions else None)
         lib_fp = fingerprint(Path(library).with_suffix(".npy"))
     value_heads: dict[str, dict[str, str]] = {}
     if valued:
