@@ -8,6 +8,15 @@ def policy_spec(text: str) -> str:
     return text if ":" in text or text in ("compact", "expert") else f"compact:{text}"
 
 
+def write_summary(path: str, args, **fields) -> None:
+    """A command's JSON summary: its own fields, then the resolved config (every flag) and the provenance."""
+    from vvlaps.io import write_json
+    from vvlaps.provenance import provenance
+
+    config = {k: v for k, v in vars(args).items() if k != "func"}
+    write_json(path, {**fields, "config": config, "provenance": provenance()})
+
+
 def planning_inputs(
     policy, library: str | None, value: str | None, preset: str, search: list[str] | None, vvlaps: bool
 ):

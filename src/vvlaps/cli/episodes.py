@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int, search_option
-from vvlaps.cli.common import planning_inputs, policy_spec
+from vvlaps.cli.common import planning_inputs, policy_spec, write_summary
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -41,7 +41,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from vvlaps.sim.suites import get_task
 
     task = get_task(args.suite, args.task, args.limits)
-    task.init_state(args.init_state)  # validate before the (slow) env is built
+    if args.reset_seed is not None:
+        args.init_state = -1  # a seeded random reset: validation, never the evaluation's fixed init states
+    else:
+        task.init_state(args.init_state)  # validate before the (slow) env is built
     policy = make_policy(args.policy, task, seed=args.seed)
     planning = None
     if args.planner != "none":
@@ -54,7 +57,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     sim = make_simulator(args.suite, args.task, render=args.render, limits=args.limits)
     config = {k: v for k, v in vars(args).items() if k != "func"}
     if planning is None:
-        result = run_episode(sim, policy, args.init_state, seed=args.seed, video=video, config=config)
+        result = run_episode(
+            sim, policy, args.init_state, seed=args.seed, video=video, config=config, reset_seed=args.reset_seed
+        )
     else:
         from vvlaps.eval.planning import run_planned_episode
 
@@ -72,6 +77,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             seed=args.seed,
             video=video,
             config=config,
+            reset_seed=args.reset_seed,
         )
     if video is not None:
         video.save()
@@ -86,8 +92,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
             + (", budget ran out" if result.timed_out else "")
             + (" (root-level timeout)" if result.root_level_timeout else "")
         )
+    start = f"init {args.init_state}" if args.reset_seed is None else f"reset-seed {args.reset_seed}"
     print(
-        f"{sim.task.key} init {args.init_state} [{result.policy}] {status}: {result.steps} steps "
+        f"{sim.task.key} {start} [{result.policy}] {status}: {result.steps} steps "
         f"(limit {result.max_steps}), {result.decisions} decisions, {result.wall_time_s:.1f} s wall"
         + extra
         + (f"; video {args.video}" if args.video else "")
@@ -113,9 +120,7 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
-    from vvlaps.io import write_json
     from vvlaps.policies.experts import ScriptedExpert
-    from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task, ids_or_all, num_tasks, parse_ids
 
     tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
@@ -162,18 +167,15 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
     table.add_row("all", "", f"{total}/{len(jobs)}", f"{100 * total / len(jobs):.1f}%", "", "")
     Console().print(table)
     if args.out:
-        write_json(
+        write_summary(
             args.out,
-            {
-                "suite": args.suite,
-                "random_reset": random_reset,
-                "starts": starts,
-                "noise": args.noise,
-                "success_rate": total / len(jobs),
-                "tasks": rows,
-                "config": {k: v for k, v in vars(args).items() if k != "func"},
-                "provenance": provenance(),
-            },
+            args,
+            suite=args.suite,
+            random_reset=random_reset,
+            starts=starts,
+            noise=args.noise,
+            success_rate=total / len(jobs),
+            tasks=rows,
         )
     return 0
 
@@ -183,9 +185,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from vvlaps.eval.policy_eval import PolicyJob, evaluate_policy
-    from vvlaps.io import write_json
     from vvlaps.policies.registry import default_render_mode, make_policy
-    from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task, ids_or_all, num_tasks, parse_ids
 
     spec = policy_spec(args.policy)
@@ -237,19 +237,16 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
     table.add_row("all", "", f"{total}/{len(jobs)}", f"{100 * total / len(jobs):.1f}%", "")
     Console().print(table)
     if args.out:
-        write_json(
+        write_summary(
             args.out,
-            {
-                "policy": policy.name,
-                "spec": spec,
-                "suite": args.suite,
-                "starts": starts,
-                "render": render,
-                "success_rate": total / len(jobs),
-                "tasks": rows,
-                "config": {k: v for k, v in vars(args).items() if k != "func"},
-                "provenance": provenance(),
-            },
+            args,
+            policy=policy.name,
+            spec=spec,
+            suite=args.suite,
+            starts=starts,
+            render=render,
+            success_rate=total / len(jobs),
+            tasks=rows,
         )
     return 0
 
@@ -263,7 +260,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     r = sub.add_parser("run", help="run one episode under the LIBERO evaluation protocol")
     r.add_argument("--suite", default="libero_object")
     r.add_argument("--task", type=int, default=0)
-    r.add_argument("--init-state", type=int, default=0)
+    start = r.add_mutually_exclusive_group()
+    start.add_argument("--init-state", type=int, default=0, help="a fixed init state (the evaluation's)")
+    start.add_argument(
+        "--reset-seed", type=nonneg_int, help="start from this seeded random reset instead (validation episodes)"
+    )
     r.add_argument("--policy", default="expert", help="expert[:noise=<std>] | compact[:DIR] | octo:PATH[@STEP]")
     r.add_argument(
         "--render", choices=["exact", "fast"], help="default: the mode the policy was trained in (exact for experts)"

@@ -101,19 +101,23 @@ def run_planned_episode(
     config: dict[str, Any] | None = None,
     pool=None,
     condition: str | None = None,
+    reset_seed: int | None = None,
 ) -> EpisodeResult:
     """One episode: the wall budget covers every search and every executed step of the episode.
 
     The budget clock starts after the reset, the pool's warm-up and a first observation (building envs and GL
     contexts costs seconds). When the budget runs out, or a search has nothing to execute (it expanded nothing
     before the deadline), the episode stops (``on_budget_exhausted=stop``) or the VLA acts reactively to the end
-    (``vla``).
+    (``vla``). ``reset_seed`` starts from a seeded random reset instead of ``init_state`` (then -1): validation.
     """
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
     condition = condition or ("vvlaps" if value_fn is not None else "vlaps")
-    sim.reset(init_state)
+    if reset_seed is None:
+        sim.reset(init_state)
+    else:
+        sim.reset_random(reset_seed)
     if hasattr(policy, "reset"):
         policy.reset(seed)  # a stochastic policy's episode must not depend on what it did before
     pool.warm_up(sim.snapshot(), policy.cameras)
@@ -147,4 +151,5 @@ def run_planned_episode(
         # The paper's main failure: the budget ran out inside the first search (it never got past the root).
         root_level_timeout=bool(not sim.success and timed_out and (not decisions or 0 in agent.budget_cut)),
         decision_stats=decisions,
+        reset_seed=reset_seed,
     )
