@@ -284,7 +284,7 @@ def test_results_store_that_is_not_one(tmp_path, capsys):
 
 def test_results_store_locked_by_another_process(tmp_path):
     """Exercised on the store itself: through the CLI the wait before sqlite gives up is the store's 60 s."""
-    from vvlaps.grid.store import ResultStore
+    from vvlaps.store import ResultStore
 
     db = tmp_path / "r.sqlite"
     ResultStore(db).close()

@@ -202,8 +202,8 @@ def test_sigkill_mid_run_then_resume_loses_only_in_flight_episodes(art, tmp_path
 
 @pytest.mark.slow
 def test_three_condition_grid_then_report_with_every_section(art, tmp_path, capsys):
-    from vvlaps.grid.aggregate import fmt_rate
-    from vvlaps.grid.store import ResultStore, decode_actions
+    from vvlaps.report.aggregate import fmt_rate
+    from vvlaps.store import ResultStore, decode_actions
 
     db, out = tmp_path / "grid.sqlite", tmp_path / "report"
     args = _grid_args(

@@ -7,6 +7,15 @@ import time
 from types import TracebackType
 
 
+def fmt_duration(s: float | None) -> str:
+    """``45 s``, ``12.5 min``, ``3.1 h``: a duration at the precision a progress line or a report needs."""
+    if s is None:
+        return "?"
+    if s < 120:
+        return f"{s:.0f} s"
+    return f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h"
+
+
 class JobProgress:
     """``with JobProgress("demos", total) as p: p.advance(info="...")``."""
 

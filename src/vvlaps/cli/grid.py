@@ -82,8 +82,9 @@ def _dry_run(cfg, plan) -> int:
 
     from rich.console import Console
 
-    from vvlaps.grid.live import GridView, fmt_duration
-    from vvlaps.grid.store import ResultStore
+    from vvlaps.grid.live import GridView
+    from vvlaps.progress import fmt_duration
+    from vvlaps.store import ResultStore
 
     done: dict[str, tuple[bool, float]] = {}
     if Path(cfg.db).is_file():
@@ -105,8 +106,8 @@ def _cmd_grid_status(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from vvlaps.grid.driver import grid_status
-    from vvlaps.grid.live import fmt_duration
-    from vvlaps.grid.store import ResultStore
+    from vvlaps.progress import fmt_duration
+    from vvlaps.store import ResultStore
 
     view, run, alive = grid_status(args.db, args.config_hash)
     Console().print(view.table())
@@ -132,7 +133,7 @@ def _cmd_grid_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from vvlaps.grid.report import build_report
+    from vvlaps.report.grid_report import build_report
 
     res = build_report(
         args.db,

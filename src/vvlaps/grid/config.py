@@ -18,12 +18,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vvlaps.conditions import CONDITIONS, PLANNED
 from vvlaps.errors import ConfigError
 
-CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps", "vvlaps-plus")
 PAPER_CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps")  # the paper's three, the default
-PLANNED: frozenset[str] = frozenset({"vlaps", "vvlaps", "vvlaps-plus"})
-VALUED: frozenset[str] = frozenset({"vvlaps", "vvlaps-plus"})  # conditions that read a value head
 # Conditions with a search preset of their own (the grid's `search` overrides still apply on top of it); the
 # others use the grid's `search_preset`.
 CONDITION_PRESETS: dict[str, str] = {"vvlaps-plus": "vvlaps-plus"}

@@ -15,7 +15,7 @@ from typing import Any, TextIO
 
 from vvlaps.grid.config import GridConfig
 from vvlaps.grid.plan import EpisodeJob, expand, resolve, resolved_hash
-from vvlaps.grid.store import ResultStore
+from vvlaps.store import ResultStore
 
 HEARTBEAT_S = 5.0
 

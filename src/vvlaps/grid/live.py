@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from vvlaps.grid.plan import EpisodeJob
+from vvlaps.progress import fmt_duration
 
 Cell = tuple[str, str, float | None]
 
@@ -33,14 +34,6 @@ class CellCount:
 def cell_label(cell: Cell) -> tuple[str, str, str]:
     suite, cond, budget = cell
     return suite, cond, "-" if budget is None else f"{budget:g} s"
-
-
-def fmt_duration(s: float | None) -> str:
-    if s is None:
-        return "?"
-    if s < 120:
-        return f"{s:.0f} s"
-    return f"{s / 60:.1f} min" if s < 7200 else f"{s / 3600:.1f} h"
 
 
 class GridView:

@@ -11,6 +11,7 @@ rerunning the same grid skips done episodes; extending a grid (another budget, s
 new ones; changing what an episode depends on (search options, library, value head, checkpoint *contents*) makes
 new keys, so stale results are never mistaken for new ones. The git revision is deliberately not in the key:
 resuming after a small code fix keeps the finished episodes, and every row records the revision it ran under.
+The key and the expansion's order live with the store (`vvlaps.store.keys`), which the report reads too.
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vvlaps.conditions import PLANNED, VALUED
 from vvlaps.errors import ConfigError
-from vvlaps.grid.config import CONDITION_PRESETS, PLANNED, VALUED, GridConfig, select_tasks
+from vvlaps.grid.config import CONDITION_PRESETS, GridConfig, select_tasks
 from vvlaps.provenance import config_hash
+from vvlaps.store.keys import grid_episodes
 
 FORMAT = "vvlaps-grid/1"
 _BIG_FILE = 256 << 20  # files above this are fingerprinted by size + mtime, not read (e.g. Octo checkpoints)
@@ -84,13 +87,6 @@ class EpisodeJob:
     def label(self) -> str:
         b = "" if self.budget_s is None else f" {self.budget_s:g}s"
         return f"{self.condition}{b} {self.suite}/{self.task_id} init {self.init_state} seed {self.seed}"
-
-
-def episode_key(
-    condition: str, suite: str, task_id: int, init_state: int, budget_s: float | None, seed: int, settings: str
-) -> str:
-    payload = json.dumps([condition, suite, task_id, init_state, budget_s, seed, settings])
-    return hashlib.blake2b(payload.encode(), digest_size=12).hexdigest()
 
 
 def fingerprint(path: str | Path) -> str:
@@ -226,7 +222,7 @@ def resolved_hash(resolved: dict[str, Any]) -> str:
 
 
 def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
-    """The grid's episodes, ordered task by task (a worker keeps one simulator; switching tasks costs seconds)."""
+    """The grid's episodes (`grid_episodes`' order: task by task), each with what a worker needs to run it."""
     g = resolved["grid"]
     spec = RunSpec(
         policy=resolved["policy"]["spec"],
@@ -243,17 +239,7 @@ def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
         videos=bool(g["videos"]),
         config_hash=resolved_hash(resolved),
     )
-    jobs = []
-    for suite in g["suites"]:
-        for task in resolved["tasks"][suite]:
-            for init in resolved["init_states"][suite]:
-                for seed in g["seeds"]:
-                    for cond in g["conditions"]:
-                        sh = resolved["settings"][cond][suite]["hash"]
-                        for budget in g["budgets"] if cond in PLANNED else [None]:
-                            key = episode_key(cond, suite, task, init, budget, seed, sh)
-                            jobs.append(EpisodeJob(cond, suite, task, init, budget, seed, sh, key, spec))
-    return jobs
+    return [EpisodeJob(*e, spec) for e in grid_episodes(resolved)]
 
 
 def cells(jobs: list[EpisodeJob]) -> list[tuple[str, str, float | None]]:

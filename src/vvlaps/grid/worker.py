@@ -55,8 +55,8 @@ def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local
     if job.condition == "vla":
         res = run_episode(sim, policy, job.init_state, seed=job.seed, video=video)
     else:
+        from vvlaps.conditions import VALUED
         from vvlaps.eval.planning import run_planned_episode
-        from vvlaps.grid.config import VALUED
         from vvlaps.search.config import SearchConfig
 
         cfg = SearchConfig(**json.loads(spec.search_for(job.condition)))
@@ -82,7 +82,7 @@ def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local
 def make_record(
     job: EpisodeJob, episode: EpisodeResult, started: float, finished: float, video: str | None, backend: str
 ) -> dict[str, Any]:
-    from vvlaps.grid.store import encode_actions
+    from vvlaps.store import encode_actions
 
     if episode.condition != job.condition:  # run_planned_episode names its condition from value_fn
         raise RuntimeError(f"episode ran as {episode.condition}, the job asked for {job.condition}")

@@ -67,7 +67,7 @@ def spread_from_records(paths: list[str | Path]) -> dict[str, Any]:
         if not Path(p).is_file():  # a missing .sqlite would otherwise be created, empty
             raise ConfigError(f"no search record at {p}", "pass `vvlaps run --out` JSON files or a grid .sqlite")
         if str(p).endswith((".sqlite", ".db")):
-            from vvlaps.grid.store import ResultStore
+            from vvlaps.store import ResultStore
 
             store = ResultStore(p)
             records = [r for r in store.episodes() if r["condition"] == "vvlaps"]

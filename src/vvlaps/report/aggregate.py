@@ -6,10 +6,9 @@ import math
 from collections import defaultdict
 from typing import Any
 
-from vvlaps.grid.config import CONDITIONS
+from vvlaps.conditions import CONDITIONS, NAMES
 
 Column = tuple[str, float | None]  # (condition, budget); the VLA's budget is None
-NAMES = {"vla": "VLA", "vlaps": "VLAPS", "vvlaps": "V-VLAPS", "vvlaps-plus": "V-VLAPS+"}
 Z95 = 1.959963984540054
 TIME_PARTS = ("sim", "render", "policy", "value", "tree")
 

@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from vvlaps.grid.aggregate import (
-    NAMES,
+from vvlaps.conditions import NAMES
+from vvlaps.io import atomic_path
+from vvlaps.report.aggregate import (
     TIME_PARTS,
     by_column,
     column_label,
@@ -19,7 +20,6 @@ from vvlaps.grid.aggregate import (
     time_split,
     wilson,
 )
-from vvlaps.io import atomic_path
 
 COLORS = {"vla": "#6e7781", "vlaps": "#2d6cdf", "vvlaps": "#d1490b", "vvlaps-plus": "#1a7f37"}
 PART_COLORS = {

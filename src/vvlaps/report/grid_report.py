@@ -14,8 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from vvlaps.errors import ConfigError
-from vvlaps.grid import plots
-from vvlaps.grid.aggregate import (
+from vvlaps.io import atomic_path
+from vvlaps.progress import fmt_duration
+from vvlaps.report import plots
+from vvlaps.report.aggregate import (
     TIME_PARTS,
     by_column,
     column_label,
@@ -28,10 +30,8 @@ from vvlaps.grid.aggregate import (
     time_split,
     wilson,
 )
-from vvlaps.grid.live import fmt_duration
-from vvlaps.grid.markup import Image, Link, Section, Table, to_html, to_markdown
-from vvlaps.grid.store import ResultStore
-from vvlaps.io import atomic_path
+from vvlaps.report.markup import Image, Link, Section, Table, to_html, to_markdown
+from vvlaps.store import ResultStore, grid_episodes
 
 MAX_VIDEO_ROWS = 300
 
@@ -365,12 +365,10 @@ def build_report(
         if config_hash:
             # The grid's episodes by key, not by the config they ran under: a grid extended from a smaller one
             # shares its finished episodes, which keep the config hash of the run that did them.
-            from vvlaps.grid.plan import expand
-
             resolved = store.config(config_hash)
             if resolved is None:
                 raise ConfigError(f"{db} holds no grid config {config_hash}", "see `vvlaps grid-status --db`")
-            keys = {j.key for j in expand(resolved)}
+            keys = {e.key for e in grid_episodes(resolved)}
             rows = [r for r in rows if r["episode_key"] in keys]
     if not rows:
         raise ConfigError(f"{db} holds no episodes" + (f" for config {config_hash}" if config_hash else ""))
