@@ -47,6 +47,8 @@ fraction = _number(float, lambda v: 0 <= v <= 1, "a number in [0, 1]")
 discount = _number(float, lambda v: 0 < v <= 1, "a discount in (0, 1]")
 positive_int = _number(int, lambda v: v >= 1, "an integer >= 1")
 nonneg_int = _number(int, lambda v: v >= 0, "an integer >= 0")  # seeds too: numpy's generators reject < 0
+integer = _number(int, lambda v: True, "an integer")
+finite_float = _number(float, lambda v: True, "a finite number")
 
 
 def search_option(text: str) -> str:

@@ -3,40 +3,36 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 import time
 
-from vvlaps.cli.args import check_output_file, nonneg_int, output_dir, positive_float, positive_int, search_option
+from vvlaps.cli.args import check_output_file, nonneg_int, output_dir, positive_float, search_option
+from vvlaps.cli.fields import add_fields, given
+from vvlaps.grid.config import GridConfig
+
+# `grid` flags made from GridConfig fields; `search` and `value_head` have flags of their own (KEY=VALUE items;
+# DIR or suite=DIR pairs), `suite_tasks` none.
+_BY_HAND = ("suite_tasks", "search", "value_head")
+_FIELDS = [f.name for f in dataclasses.fields(GridConfig)]
+GRID_FLAGS = tuple(name for name in _FIELDS if name not in _BY_HAND)
 
 
-def _grid_config(args: argparse.Namespace):
+def _grid_config(args: argparse.Namespace) -> GridConfig:
     """Preset (base) < YAML file < flags: a flag always wins, so a YAML grid can be narrowed for a quick look."""
-    from vvlaps.grid.config import GridConfig, get_grid_preset, load_grid_config
+    from vvlaps.grid.config import get_grid_preset, load_grid_config
     from vvlaps.search.config import parse_overrides
 
     base = get_grid_preset(args.preset) if args.preset else None
     cfg = load_grid_config(args.config, base) if args.config else (base or GridConfig())
-    changes = {}
-    for name in ("name", "policy", "db", "backend", "address", "workers", "retries", "threads", "search_preset",
-                 "library", "render", "limits", "max_steps", "search_workers"):  # fmt: skip
-        value = getattr(args, name)
-        if value is not None:
-            changes[name] = value
-    for name in ("conditions", "suites", "budgets", "seeds"):
-        value = getattr(args, name)
-        if value is not None:
-            changes[name] = value  # comma lists: GridConfig splits and types them
+    changes = given(args, GRID_FLAGS)  # comma lists as text: GridConfig splits and types them
     if args.tasks is not None:
-        changes |= {"tasks": args.tasks, "suite_tasks": {}}  # --tasks means these ids in every suite
-    if args.init_states is not None:
-        changes["init_states"] = args.init_states
+        changes["suite_tasks"] = {}  # --tasks means these ids in every suite
     if args.search is not None:
         changes["search"] = {**cfg.search, **parse_overrides(args.search)}
     if args.value_head is not None:
         changes["value_head"] = _value_heads(args.value_head)
-    if args.videos:
-        changes["videos"] = True
     return cfg.replace(**changes) if changes else cfg
 
 
@@ -155,33 +151,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--config", help="a YAML grid file (docs/grid.md)")
     g.add_argument("--preset", help="a built-in grid as the base: paper (the paper's grid), budget-curve or smoke")
-    g.add_argument("--db", help="results store (default results.sqlite)")
-    g.add_argument("--backend", choices=["local", "ray"], help="local process pool (default) or Ray")
-    g.add_argument("--address", help="Ray cluster address (e.g. auto or ray://host:10001); default: a local Ray")
-    g.add_argument("--workers", type=positive_int, help="episodes in flight (default 2)")
-    g.add_argument(
-        "--retries", type=nonneg_int, help="retries of an episode that raised or lost its worker (default 2)"
-    )
-    g.add_argument("--threads", type=positive_int, help="torch threads per worker (default 1)")
-    g.add_argument("--name", help="the grid's label in reports")
-    g.add_argument("--policy", help="policy spec: compact, compact:DIR, octo:PATH, expert")
-    g.add_argument("--conditions", help="comma list of vla, vlaps, vvlaps, vvlaps-plus")
-    g.add_argument("--suites", help="comma list of suites")
-    g.add_argument("--tasks", help="task ids in every suite: all, 0-9, 0,3 (replaces per-suite selections)")
-    g.add_argument("--init-states", help="init-state ids, e.g. 0-9")
-    g.add_argument("--budgets", help="comma list of per-episode budgets in seconds, e.g. 600,1800")
-    g.add_argument("--seeds", help="comma list of episode seeds")
-    g.add_argument("--search-preset", help="MCTS preset: paper, vlaps-public, reference, debug")
-    g.add_argument(
-        "--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="MCTS overrides, e.g. c_puct=1.4"
-    )
-    g.add_argument("--library", help="action-chunk library (.npy)")
-    g.add_argument("--value-head", help="value head DIR for every suite, or suite=DIR,suite=DIR")
-    g.add_argument("--render", choices=["exact", "fast"])
-    g.add_argument("--limits", choices=["libero", "vlaps"])
-    g.add_argument("--max-steps", type=positive_int, help="override the suites' step limit (smoke tests only)")
-    g.add_argument("--search-workers", type=positive_int, help="simulator processes per planned episode (default 1)")
-    g.add_argument("--videos", action="store_true", help="record an mp4 of every episode beside the store")
+    for name in _FIELDS:  # in the fields' order, so --help reads like the docs
+        if name == "search":
+            g.add_argument(
+                "--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="MCTS overrides, e.g. c_puct=1.4"
+            )
+        elif name == "value_head":
+            g.add_argument("--value-head", help="value head DIR for every suite, or suite=DIR,suite=DIR")
+        elif name in GRID_FLAGS:
+            add_fields(g, GridConfig, [name], only_given=True)
     g.add_argument("--dry-run", action="store_true", help="print the cells and what is left to run, then stop")
     g.add_argument(
         "--progress-every", type=positive_float, default=30.0, help="seconds between progress lines (no TTY)"

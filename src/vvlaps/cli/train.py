@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
-from vvlaps.cli.args import fraction, input_file, nonneg_int, output_dir, positive_float, positive_int
+from vvlaps.cli.args import input_file, output_dir, positive_int
 from vvlaps.cli.common import policy_spec
+from vvlaps.cli.fields import add_fields, from_args
+from vvlaps.policies.compact.config import CompactConfig, TrainConfig
+from vvlaps.value.config import ValueTrainConfig
+
+# The fields `train-policy` takes as flags (the rest keep their defaults; render_mode comes from the data).
+MODEL_FLAGS = ("image_size", "readout_dim", "d_model", "n_layers")
+TRAIN_FLAGS = ("steps", "batch_size", "lr", "seed", "max_demos_per_task", "checkpoint_every", "threads")
+VALUE_FLAGS = tuple(f.name for f in dataclasses.fields(ValueTrainConfig))  # every field
 
 
 def _cmd_train_policy(args: argparse.Namespace) -> int:
     from vvlaps.data.hdf5 import DemoFile
-    from vvlaps.policies.compact import CompactConfig, TrainConfig
     from vvlaps.policies.compact.train import train_policy
 
     modes = set()
@@ -21,23 +29,8 @@ def _cmd_train_policy(args: argparse.Namespace) -> int:
         from vvlaps.errors import ConfigError
 
         raise ConfigError(f"the --data files mix render modes {sorted(modes)}", "train on one render mode")
-    model_cfg = CompactConfig(
-        image_size=args.image_size,
-        render_mode=modes.pop(),
-        readout_dim=args.readout_dim,
-        d_model=args.d_model,
-        n_layers=args.layers,
-    )
-    cfg = TrainConfig(
-        steps=args.steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        max_demos_per_task=args.max_demos_per_task,
-        checkpoint_every=args.checkpoint_every,
-        warmup_steps=min(500, max(1, args.steps // 10)),
-        threads=args.threads,
-    )
+    model_cfg = from_args(CompactConfig, args, MODEL_FLAGS, render_mode=modes.pop())
+    cfg = from_args(TrainConfig, args, TRAIN_FLAGS, warmup_steps=min(500, max(1, args.steps // 10)))
     record = train_policy(args.data, args.out, model_cfg, cfg, stop_after=args.stop_after)
     last = record["history"][-1] if record["history"] else {}
     print(
@@ -49,19 +42,9 @@ def _cmd_train_policy(args: argparse.Namespace) -> int:
 
 def _cmd_train_value(args: argparse.Namespace) -> int:
     from vvlaps.value.dataset import load_value_data, prepare
-    from vvlaps.value.train import ValueTrainConfig, train_value_head
+    from vvlaps.value.train import train_value_head
 
-    cfg = ValueTrainConfig(
-        hidden=args.hidden,
-        lr=args.lr,
-        min_lr_ratio=args.min_lr_ratio,
-        batch_size=args.batch_size,
-        epochs=args.epochs,
-        seed=args.seed,
-        shuffle_targets=args.shuffle_targets,
-        balance_seed=args.balance_seed,
-        split_seed=args.split_seed,
-    )
+    cfg = from_args(ValueTrainConfig, args, VALUE_FLAGS)
     data = load_value_data(args.data)
     if args.policy:
         from vvlaps.errors import ConfigError
@@ -104,17 +87,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     tp.add_argument(
         "--out", type=output_dir, required=True, help="checkpoint directory; rerun the same command to resume"
     )
-    tp.add_argument("--steps", type=positive_int, default=20_000)
-    tp.add_argument("--batch-size", type=positive_int, default=64)
-    tp.add_argument("--lr", type=positive_float, default=3e-4)
-    tp.add_argument("--seed", type=nonneg_int, default=0)
-    tp.add_argument("--max-demos-per-task", type=positive_int, help="use at most this many demos per instruction")
-    tp.add_argument("--image-size", type=positive_int, default=128)
-    tp.add_argument("--readout-dim", type=positive_int, default=768)
-    tp.add_argument("--d-model", type=positive_int, default=128)
-    tp.add_argument("--layers", type=positive_int, default=2)
-    tp.add_argument("--checkpoint-every", type=positive_int, default=1000)
-    tp.add_argument("--threads", type=nonneg_int, default=0, help="torch CPU threads (0: torch's default)")
+    add_fields(tp, TrainConfig, TRAIN_FLAGS)
+    add_fields(tp, CompactConfig, MODEL_FLAGS)
     tp.add_argument(
         "--stop-after", type=positive_int, help="stop (with a checkpoint) after this many steps of this run"
     )
@@ -126,16 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", type=output_dir, required=True, help="directory for value_head.safetensors + value_head.json"
     )
     tv.add_argument("--policy", help="check the readout dimension against this policy")
-    tv.add_argument("--hidden", type=positive_int, default=3072)
-    tv.add_argument("--lr", type=positive_float, default=1e-4)
-    tv.add_argument("--min-lr-ratio", type=fraction, default=0.1)
-    tv.add_argument("--batch-size", type=positive_int, default=64)
-    tv.add_argument("--epochs", type=nonneg_int, default=100, help="0 gives an untrained (random) head: an ablation")
-    tv.add_argument("--seed", type=nonneg_int, default=0, help="initialisation and batch order")
-    # The paper's preparation (vvlaps.value.dataset): tests check these defaults are its BALANCE_SEED, SPLIT_SEED.
-    tv.add_argument("--balance-seed", type=nonneg_int, default=0, help="seed of the bottom-bin downsampling")
-    tv.add_argument("--split-seed", type=nonneg_int, default=42, help="seed of the 90/10 train/val split")
-    tv.add_argument("--shuffle-targets", action="store_true", help="ablation: permute the targets")
+    add_fields(tv, ValueTrainConfig, VALUE_FLAGS)
     tv.set_defaults(func=_cmd_train_value)
 
     vr = sub.add_parser("value-report", help="value-head diagnostics: MSE, AUROC by step, spread, t-SNE")

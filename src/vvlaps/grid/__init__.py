@@ -5,10 +5,32 @@
 - `store`: the results store (WAL, one transaction per episode, UNIQUE keys);
 - `worker`, `backends`, `driver`: episodes run in workers that return records; the driver alone writes;
 - `live`: the progress view; `report` (+ `aggregate`, `plots`, `markup`): the paper's tables and figures.
+
+Exports are imported lazily, so `vvlaps.grid.config` (read by the CLI at startup) does not import numpy.
 """
 
-from vvlaps.grid.config import GridConfig, get_grid_preset, load_grid_config
-from vvlaps.grid.driver import GridPlan, run_grid
-from vvlaps.grid.store import ResultStore
+from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from vvlaps.grid.config import GridConfig, get_grid_preset, load_grid_config
+    from vvlaps.grid.driver import GridPlan, run_grid
+    from vvlaps.grid.store import ResultStore
+
+_EXPORTS = {
+    "GridConfig": "config",
+    "get_grid_preset": "config",
+    "load_grid_config": "config",
+    "GridPlan": "driver",
+    "run_grid": "driver",
+    "ResultStore": "store",
+}
 __all__ = ["GridConfig", "GridPlan", "ResultStore", "get_grid_preset", "load_grid_config", "run_grid"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

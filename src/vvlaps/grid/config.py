@@ -16,9 +16,12 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vvlaps.errors import ConfigError
+
+if TYPE_CHECKING:
+    from vvlaps.search.config import SearchConfig
 
 CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps", "vvlaps-plus")
 PAPER_CONDITIONS: tuple[str, ...] = ("vla", "vlaps", "vvlaps")  # the paper's three, the default
@@ -28,6 +31,8 @@ VALUED: frozenset[str] = frozenset({"vvlaps", "vvlaps-plus"})  # conditions that
 # others use the grid's `search_preset`.
 CONDITION_PRESETS: dict[str, str] = {"vvlaps-plus": "vvlaps-plus"}
 BACKENDS: tuple[str, ...] = ("local", "ray")
+RENDERS: tuple[str, ...] = ("exact", "fast")
+LIMITS: tuple[str, ...] = ("libero", "vlaps")  # the keys of vvlaps.sim.suites.MAX_STEPS (a test checks)
 # Not part of the config hash: they change how a grid runs, never what an episode does.
 RUNTIME_FIELDS: frozenset[str] = frozenset({"db", "backend", "address", "workers", "retries", "threads"})
 
@@ -38,29 +43,40 @@ TaskSelection = str | list[int] | dict[str, int]
 
 @dataclass(frozen=True)
 class GridConfig:
-    """One evaluation grid.
+    """One evaluation grid. Every field is also a `vvlaps grid` flag (``--init-states`` for ``init_states``) but
+    ``suite_tasks``; lists are comma lists there (``--budgets 600,1800``).
 
     Attributes:
-        name: a label for reports and the progress view.
-        policy: a registry spec (``compact`` = the shipped checkpoint, ``compact:DIR``, ``octo:PATH``, ``expert``).
+        name: the grid's label in reports and the progress view.
+        policy: a registry spec: ``compact`` (the shipped checkpoint), ``compact:DIR``, ``octo:PATH``, ``expert``.
         conditions: any of ``vla``, ``vlaps``, ``vvlaps`` (the default three) and ``vvlaps-plus`` (V-VLAPS with the
-            `vvlaps-plus` search preset).
+            ``vvlaps-plus`` search preset).
         suites: LIBERO suites.
-        tasks: the task selection used for every suite without an entry in ``suite_tasks``.
+        tasks: the task ids (``all``, ``0-9``, ``0,3``) of every suite without an entry in ``suite_tasks`` (the
+            ``--tasks`` flag empties ``suite_tasks``: its ids are those of every suite).
         suite_tasks: per-suite task selections (the paper: ``{libero_90: {sample: 10, seed: 0}}``).
         init_states: fixed init-state ids, e.g. ``0-9``.
         budgets: wall-time budgets in seconds of each planned episode.
         seeds: episode seeds (search sampling; the VLA is deterministic).
-        search_preset, search: the MCTS preset and per-field overrides (`vvlaps.search.config`).
-        library: the action-chunk library (.npy); None: the one shipped beside the policy.
+        search_preset: the MCTS preset (`vvlaps.search.config`: paper, vlaps-public, reference, debug, ...).
+        search: MCTS overrides on top of the preset (YAML ``{c_puct: 1.4}``, flag ``c_puct=1.4``): checked and
+            typed against `SearchConfig` here, so the field holds typed values.
+        library: the action-chunk library (.npy); unset (None): the one shipped beside the policy.
         value_head: one directory for every suite, a ``{suite: dir}`` mapping (the paper trains one head per
-            suite), or None: the head shipped beside the policy.
-        render: ``exact`` / ``fast``; None: the policy's training render mode.
-        limits: ``libero`` (the standard max steps) or ``vlaps`` (the public VLAPS code's).
-        max_steps: override of the per-suite step limit; for smoke tests only (reports flag it).
+            suite), or unset (None): the head shipped beside the policy.
+        render: ``exact`` or ``fast``; unset (None): the policy's training render mode.
+        limits: the suites' step limits: ``libero`` (the standard ones) or ``vlaps`` (the public VLAPS code's).
+        max_steps: override of the suites' step limit; for smoke tests only (reports flag it).
         search_workers: simulator processes per planned episode (1: in the episode's own process).
         videos: record an mp4 of every episode (beside the database, linked from the report).
-        db, backend, address, workers, retries, threads: how to run (not hashed; see module doc).
+        db: the SQLite results store.
+        backend: ``local`` (a process pool) or ``ray``.
+        address: the Ray cluster address (e.g. ``auto`` or ``ray://host:10001``); unset (None): a local Ray.
+        workers: episodes in flight.
+        retries: retries of an episode that raised or lost its worker.
+        threads: torch threads per worker: 1 keeps workers from fighting over cores, and results identical.
+
+    The last six say how to run, not what: they are not hashed (see the module doc).
     """
 
     name: str = "grid"
@@ -76,17 +92,17 @@ class GridConfig:
     search: dict[str, Any] = field(default_factory=dict)
     library: str | None = None
     value_head: str | dict[str, str] | None = None
-    render: str | None = None
-    limits: str = "libero"
-    max_steps: int | None = None
-    search_workers: int = 1
+    render: str | None = field(default=None, metadata={"choices": RENDERS})
+    limits: str = field(default="libero", metadata={"choices": LIMITS})
+    max_steps: int | None = field(default=None, metadata={"range": "positive"})
+    search_workers: int = field(default=1, metadata={"range": "positive"})
     videos: bool = False
     db: str = "results.sqlite"
-    backend: str = "local"
+    backend: str = field(default="local", metadata={"choices": BACKENDS})
     address: str | None = None
-    workers: int = 2
-    retries: int = 2
-    threads: int = 1  # torch threads per worker: 1 keeps workers from fighting over cores, and results identical
+    workers: int = field(default=2, metadata={"range": "positive"})
+    retries: int = field(default=2, metadata={"range": "nonneg"})
+    threads: int = field(default=1, metadata={"range": "positive"})
 
     def __post_init__(self) -> None:
         # Normalise what YAML gives (lists, ints) into the declared types, then validate.
@@ -96,7 +112,7 @@ class GridConfig:
         set_(self, "budgets", tuple(_number(b, "budgets") for b in _as_list(self.budgets, "budgets")))
         set_(self, "seeds", tuple(_integer(s, "seeds") for s in _as_list(self.seeds, "seeds")))
         set_(self, "suite_tasks", dict(self.suite_tasks or {}))
-        set_(self, "search", dict(self.search or {}))
+        set_(self, "search", _search_overrides(self.search))
         self._validate()
 
     def _validate(self) -> None:
@@ -121,7 +137,7 @@ class GridConfig:
         need(bool(self.seeds) and len(set(self.seeds)) == len(self.seeds), "seeds must be a non-empty distinct list")
         need(all(s >= 0 for s in self.seeds), "seeds must be >= 0")
         need(self.limits in MAX_STEPS, f"unknown limits '{self.limits}'", f"choose from: {', '.join(MAX_STEPS)}")
-        need(self.render in (None, "exact", "fast"), f"unknown render mode '{self.render}'", "exact or fast")
+        need(self.render in (None, *RENDERS), f"unknown render mode '{self.render}'", " or ".join(RENDERS))
         need(self.max_steps is None or self.max_steps >= 1, "max_steps must be >= 1")
         need(self.search_workers >= 1, "search_workers must be >= 1")
         need(self.backend in BACKENDS, f"unknown backend '{self.backend}'", f"choose from: {', '.join(BACKENDS)}")
@@ -132,10 +148,14 @@ class GridConfig:
                 need(s in SUITES, f"value_head names unknown suite '{s}'")
         for sel in (self.tasks, *self.suite_tasks.values()):
             _check_selection(sel)
-        from vvlaps.search.config import get_preset, parse_overrides
+        for condition in (None, *self.conditions):  # a bad preset, range or combination fails here, in one line
+            self.search_config(condition)
 
-        get_preset(self.search_preset)  # one-line error naming the presets
-        parse_overrides([f"{k}={v}" for k, v in self.search.items()])  # unknown keys / bad types fail now
+    def search_config(self, condition: str | None = None) -> SearchConfig:
+        """The MCTS config of ``condition``'s episodes (None: the grid's preset's), the overrides applied."""
+        from vvlaps.search.config import get_preset
+
+        return get_preset(CONDITION_PRESETS.get(condition or "", self.search_preset)).replace(**self.search)
 
     # ------------------------------------------------------------------ (de)serialisation
     def what(self) -> dict[str, Any]:
@@ -267,6 +287,22 @@ def _check_keys(data: dict[str, Any]) -> None:
             close = difflib.get_close_matches(key, names, n=1)
             hint = f"did you mean '{close[0]}'?" if close else f"known fields: {', '.join(names)}"
             raise ConfigError(f"grid config: unknown field '{key}'", hint)
+
+
+def _search_overrides(values: Any) -> dict[str, Any]:
+    """YAML's ``search: {c_puct: 1.4}`` as checked, typed field values. `parse_overrides` is the one parser of
+    search options: it reads each value's text, as ``--search c_puct=1.4`` gives it."""
+    from vvlaps.search.config import SearchConfig, parse_overrides
+
+    if not isinstance(values, dict | None):
+        raise ConfigError(f"grid config: search must map options to values, got {values!r}", "e.g. {c_puct: 1.4}")
+    names = [f.name for f in dataclasses.fields(SearchConfig)]
+    for key in values or {}:
+        if str(key).replace("-", "_") not in names:
+            close = difflib.get_close_matches(str(key), names, n=1)
+            hint = f"did you mean '{close[0]}'?" if close else f"known: {', '.join(names)}"
+            raise ConfigError(f"grid config: unknown search option '{key}'", hint)
+    return parse_overrides([f"{k}={v}" for k, v in (values or {}).items()])
 
 
 def _as_list(v: Any, what: str) -> list[Any]:

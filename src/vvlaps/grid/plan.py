@@ -137,7 +137,6 @@ def _policy_fingerprint(spec: str, policy: Any) -> str:
 def resolve(cfg: GridConfig) -> dict[str, Any]:
     """Every default made concrete and checked (one-line errors before any episode starts)."""
     from vvlaps.policies.registry import default_library, default_render_mode, default_value_head, make_policy
-    from vvlaps.search.config import get_preset, parse_overrides
     from vvlaps.sim.suites import get_task, num_tasks
 
     tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
@@ -155,14 +154,9 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
     if valued and policy.readout_dim == 0:
         raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", f"drop {', '.join(valued)}")
     render = cfg.render or default_render_mode(policy)
-    overrides = parse_overrides([f"{k}={v}" for k, v in cfg.search.items()])
-    search_cfg = get_preset(cfg.search_preset).replace(**overrides)
+    search_cfg = cfg.search_config()
     search = search_cfg.to_json()
-    condition_search = {
-        c: get_preset(CONDITION_PRESETS[c]).replace(**overrides).to_json()
-        for c in cfg.conditions
-        if c in CONDITION_PRESETS
-    }
+    condition_search = {c: cfg.search_config(c).to_json() for c in cfg.conditions if c in CONDITION_PRESETS}
     library = lib_fp = None
     if planned:
         from vvlaps.search.library import NAMED_LIBRARIES, ChunkLibrary, named_library_path

@@ -14,10 +14,9 @@ import numpy as np
 
 from vvlaps.data.rollouts import FORMAT
 from vvlaps.errors import ConfigError
+from vvlaps.value.config import BALANCE_SEED, SPLIT_SEED
 
 N_BINS = 10
-SPLIT_SEED = 42
-BALANCE_SEED = 0
 VAL_FRACTION = 0.1
 
 

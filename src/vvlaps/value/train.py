@@ -1,4 +1,4 @@
-"""`vvlaps train-value`: the paper's value-head recipe, every constant a flag.
+"""`vvlaps train-value`: the paper's value-head recipe (`ValueTrainConfig`, in `vvlaps.value.config`).
 
 MLP d -> 3072 (ReLU) -> 1; Adam, lr 1e-4 with cosine decay to 0.1x; batch 64; 100 epochs; MSE on G_t.
 Ablations: ``shuffle_targets`` (permute G over the training rows: the head can only learn the mean) and
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -18,21 +18,9 @@ import torch
 
 from vvlaps.errors import ConfigError
 from vvlaps.progress import JobProgress
-from vvlaps.value.dataset import BALANCE_SEED, SPLIT_SEED, PreparedValueData
+from vvlaps.value.config import ValueTrainConfig
+from vvlaps.value.dataset import PreparedValueData
 from vvlaps.value.model import ValueHead, save_value_head
-
-
-@dataclass(frozen=True)
-class ValueTrainConfig:
-    hidden: int = 3072
-    lr: float = 1e-4
-    min_lr_ratio: float = 0.1
-    batch_size: int = 64
-    epochs: int = 100
-    seed: int = 0
-    shuffle_targets: bool = False
-    balance_seed: int = BALANCE_SEED  # recorded, and passed to `prepare` by `vvlaps train-value`
-    split_seed: int = SPLIT_SEED
 
 
 def _mse(head: ValueHead, x: np.ndarray, y: np.ndarray) -> float:

@@ -16,24 +16,32 @@ class CompactConfig:
     into 16 tokens each; with one instruction token (a frozen sentence embedding), one proprio token and one
     readout token they pass a transformer. The readout token's final embedding, projected to `readout_dim`, is
     the policy's readout (the value head's input) and the only input of the action head, as in Octo.
+
+    Attributes:
+        image_size: side in pixels of the square camera images (divisible by the CNN's total stride).
+        render_mode: the render mode of the training images: run the policy in the same mode.
+        tokens_per_side: a camera gives tokens_per_side x tokens_per_side tokens.
+        d_model: width of the transformer.
+        n_layers: transformer layers.
+        readout_dim: size of the readout (the value head's input; 768 as Octo-base's, the paper's).
     """
 
-    image_size: int = 128
+    image_size: int = field(default=128, metadata={"range": "positive"})
     cameras: tuple[str, ...] = ("agentview", "robot0_eye_in_hand")
-    render_mode: str = "fast"  # the render mode of the training images: run the policy in the same mode
+    render_mode: str = "fast"
     chunk_len: int = 4
     action_dim: int = 7
     proprio_dim: int = 8
     text_encoder: str = "all-MiniLM-L6-v2"
     text_dim: int = 384
     cnn_channels: tuple[int, ...] = (32, 32, 64)
-    tokens_per_side: int = 4  # 4 x 4 tokens per camera
-    d_model: int = 128
-    n_layers: int = 2
+    tokens_per_side: int = 4
+    d_model: int = field(default=128, metadata={"range": "positive"})
+    n_layers: int = field(default=2, metadata={"range": "positive", "flag": "--layers"})
     n_heads: int = 4
     mlp_ratio: int = 4
     dropout: float = 0.0
-    readout_dim: int = 768  # as the paper's value head (Octo-base)
+    readout_dim: int = field(default=768, metadata={"range": "positive"})
     head_hidden: int = 256
 
     def __post_init__(self) -> None:
@@ -59,19 +67,31 @@ class CompactConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Behaviour-cloning hyperparameters (`vvlaps train-policy`)."""
+    """Behaviour-cloning hyperparameters (`vvlaps train-policy`).
 
-    steps: int = 20_000
-    batch_size: int = 64
-    lr: float = 3e-4
+    Attributes:
+        steps: gradient steps in all (a resumed run goes on up to this count).
+        batch_size: frames per step.
+        lr: AdamW's peak learning rate, after a linear warm-up and before a cosine decay to min_lr_ratio of it.
+        warmup_steps: steps of the linear warm-up (`vvlaps train-policy`: min(500, steps / 10)).
+        shift_pixels: random-shift augmentation (pad + random crop), as in DrQ.
+        seed: initialisation, batch order and augmentation.
+        max_demos_per_task: use at most this many demos per instruction; unset (None): every demo.
+        checkpoint_every: steps between checkpoints (a stopped run resumes from the last one).
+        threads: torch CPU threads (0: torch's default).
+    """
+
+    steps: int = field(default=20_000, metadata={"range": "positive"})
+    batch_size: int = field(default=64, metadata={"range": "positive"})
+    lr: float = field(default=3e-4, metadata={"range": "positive"})
     weight_decay: float = 1e-4
     warmup_steps: int = 500
     min_lr_ratio: float = 0.05
-    shift_pixels: int = 8  # random-shift augmentation (pad + random crop), as in DrQ
+    shift_pixels: int = 8
     grad_clip: float = 1.0
     gripper_loss_weight: float = 0.5
-    seed: int = 0
-    max_demos_per_task: int | None = None
-    checkpoint_every: int = 1000
-    threads: int = 0  # torch threads; 0 = torch's default
+    seed: int = field(default=0, metadata={"range": "nonneg"})
+    max_demos_per_task: int | None = field(default=None, metadata={"range": "positive"})
+    checkpoint_every: int = field(default=1000, metadata={"range": "positive"})
+    threads: int = field(default=0, metadata={"range": "nonneg"})
     extra: dict[str, Any] = field(default_factory=dict)

@@ -1,0 +1,36 @@
+"""The value-head recipe's constants (`vvlaps train-value`): torch-free, so the CLI's flags read their defaults here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+# The paper's preparation (`vvlaps.value.dataset.prepare`): the bottom bin's downsampling and the 90/10 split.
+SPLIT_SEED = 42
+BALANCE_SEED = 0
+
+
+@dataclass(frozen=True)
+class ValueTrainConfig:
+    """The paper's value-head recipe, every constant a field (and a `vvlaps train-value` flag).
+
+    Attributes:
+        hidden: width of the MLP's hidden layer (d -> hidden (ReLU) -> 1).
+        lr: Adam's learning rate, decayed by a cosine to min_lr_ratio of it.
+        min_lr_ratio: the final learning rate as a fraction of lr.
+        batch_size: rows per gradient step.
+        epochs: passes over the training rows; 0 gives an untrained (random) head: an ablation.
+        seed: initialisation and batch order.
+        shuffle_targets: ablation: permute the targets over the training rows (the head can only learn the mean).
+        balance_seed: seed of the bottom-bin downsampling (recorded, and passed to `prepare` by the CLI).
+        split_seed: seed of the 90/10 train/val split.
+    """
+
+    hidden: int = field(default=3072, metadata={"range": "positive"})
+    lr: float = field(default=1e-4, metadata={"range": "positive"})
+    min_lr_ratio: float = field(default=0.1, metadata={"range": "fraction"})
+    batch_size: int = field(default=64, metadata={"range": "positive"})
+    epochs: int = field(default=100, metadata={"range": "nonneg"})
+    seed: int = field(default=0, metadata={"range": "nonneg"})
+    shuffle_targets: bool = False
+    balance_seed: int = field(default=BALANCE_SEED, metadata={"range": "nonneg"})
+    split_seed: int = field(default=SPLIT_SEED, metadata={"range": "nonneg"})
