@@ -165,7 +165,7 @@ def test_grid_search_overrides_are_typed_and_checked_at_construction(tmp_path):
     assert type(GridConfig(search={"c_puct": 1}).search["c_puct"]) is float  # as `--search c_puct=1` gives it
     assert cfg.search_config().c_puct == 1.4 and cfg.search_config().iterations == 20
     plus = GridConfig(conditions=("vla", "vvlaps-plus"), search={"c_puct": 2.0}).search_config("vvlaps-plus")
-    assert (plus.expansion, plus.reuse_tree, plus.c_puct) == ("all", True, 2.0)  # its own preset, the overrides
+    assert (plus.expansion, plus.leaf_eval, plus.c_puct) == ("all", "rollout", 2.0)  # its own preset + overrides
     assert cfg.replace(name="again").search == cfg.search  # typed values parse to themselves
     (tmp_path / "g.yaml").write_text("search: {c_puct: 1.4}\n")
     assert load_grid_config(tmp_path / "g.yaml").what() == GridConfig(search={"c_puct": 1.4}).what()

@@ -167,9 +167,9 @@ PRESETS: dict[str, SearchConfig] = {
     "pruned": SearchConfig(expansion="all", prune_top_k=5),
     "cutoff": SearchConfig(cutoff=0.05, cutoff_patience=5),
     "reuse": SearchConfig(reuse_tree=True),
-    # Provisional combination (value-ordered expansion, truncated rollouts, tree reuse), to be confirmed or
-    # replaced by the random-reset validation described in docs/design.md; never chosen on evaluation episodes.
-    "vvlaps-plus": SearchConfig(expansion="all", leaf_eval="truncated", rollout_horizon=100, reuse_tree=True),
+    # The best value-guided preset on seeded random-reset validation (docs/design.md, "Choosing vvlaps-plus"):
+    # value-ordered expansion with the paper's full rollouts. It did not beat `paper` there (4/8 vs 6/8).
+    "vvlaps-plus": SearchConfig(expansion="all"),
 }
 
 
