@@ -8,6 +8,26 @@ def policy_spec(text: str) -> str:
     return text if ":" in text or text in ("compact", "expert") else f"compact:{text}"
 
 
+def print_per_task(title: str, lines: list[tuple[int, str, int, int, list[str]]], extra: tuple[str, ...]) -> int:
+    """One row per task — (task, instruction, successes, episodes, the ``extra`` columns) — then an "all" row.
+
+    Returns the successes over all tasks.
+    """
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title)
+    for col in ("task", "instruction", "success", "rate", *extra):
+        table.add_column(col, justify="left" if col == "instruction" else "right")
+    for t, instruction, k, n, more in lines:
+        table.add_row(str(t), instruction, f"{k}/{n}", f"{100 * k / n:.0f}%", *more)
+    total, episodes = sum(line[2] for line in lines), sum(line[3] for line in lines)
+    table.add_section()
+    table.add_row("all", "", f"{total}/{episodes}", f"{100 * total / episodes:.1f}%", *([""] * len(extra)))
+    Console().print(table)
+    return total
+
+
 def write_summary(path: str, args, **fields) -> None:
     """A command's JSON summary: its own fields, then the resolved config (every flag) and the provenance."""
     from vvlaps.io import write_json

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int, search_option
-from vvlaps.cli.common import planning_inputs, policy_spec, write_summary
+from vvlaps.cli.common import planning_inputs, policy_spec, print_per_task, write_summary
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -116,8 +116,6 @@ def _planning_setup(args: argparse.Namespace, policy):
 
 
 def _cmd_experts_eval(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.table import Table
 
     from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
     from vvlaps.policies.experts import ScriptedExpert
@@ -134,26 +132,16 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
         random_reset = True
     jobs = [ExpertJob(args.suite, t, s, random_reset, args.noise, args.render) for t in tasks for s in starts]
     results = evaluate_expert(jobs, args.workers)
-    table = Table(
-        title=f"scripted expert on {args.suite} ({'random resets, seeds ' if random_reset else 'init states '}"
+    title = (
+        f"scripted expert on {args.suite} ({'random resets, seeds ' if random_reset else 'init states '}"
         f"{starts[0]}-{starts[-1]}, noise {args.noise})"
     )
-    for col in ("task", "instruction", "success", "rate", "mean steps", "retries"):
-        table.add_column(col, justify="left" if col == "instruction" else "right")
-    rows, total = [], 0
+    lines, rows = [], []
     for t in tasks:
         outs = [o for j, o in results if j.task_id == t]
         k = sum(o.success for o in outs)
-        total += k
         steps = sum(o.steps for o in outs if o.success) / max(k, 1)
-        table.add_row(
-            str(t),
-            specs[t].instruction,
-            f"{k}/{len(outs)}",
-            f"{100 * k / len(outs):.0f}%",
-            f"{steps:.0f}",
-            str(sum(o.retries for o in outs)),
-        )
+        lines.append((t, specs[t].instruction, k, len(outs), [f"{steps:.0f}", str(sum(o.retries for o in outs))]))
         rows.append(
             {
                 "task": t,
@@ -163,9 +151,7 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
                 "failed_starts": [j.start for j, o in results if j.task_id == t and not o.success],
             }
         )
-    table.add_section()
-    table.add_row("all", "", f"{total}/{len(jobs)}", f"{100 * total / len(jobs):.1f}%", "", "")
-    Console().print(table)
+    total = print_per_task(title, lines, ("mean steps", "retries"))
     if args.out:
         write_summary(
             args.out,
@@ -181,8 +167,6 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
 
 
 def _cmd_eval_policy(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.table import Table
 
     from vvlaps.eval.policy_eval import PolicyJob, evaluate_policy
     from vvlaps.policies.registry import default_render_mode, make_policy
@@ -207,21 +191,11 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
         jobs = [PolicyJob(args.suite, t, i, spec, render, args.seed) for t in tasks for i in inits]
         starts = f"init states {init_states}"
     results = evaluate_policy(jobs, args.workers)
-    table = Table(title=f"{policy.name} on {args.suite}, {starts} ({render} render)")
-    for col in ("task", "instruction", "success", "rate", "mean steps"):
-        table.add_column(col, justify="left" if col == "instruction" else "right")
-    rows, total = [], 0
+    lines, rows = [], []
     for t in tasks:
         outs = [r for j, r in results if j.task_id == t]
         k = sum(r.success for r in outs)
-        total += k
-        table.add_row(
-            str(t),
-            outs[0].instruction,
-            f"{k}/{len(outs)}",
-            f"{100 * k / len(outs):.0f}%",
-            f"{sum(r.steps for r in outs) / len(outs):.0f}",
-        )
+        lines.append((t, outs[0].instruction, k, len(outs), [f"{sum(r.steps for r in outs) / len(outs):.0f}"]))
         rows.append(
             {
                 "task": t,
@@ -233,9 +207,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
                 },
             }
         )
-    table.add_section()
-    table.add_row("all", "", f"{total}/{len(jobs)}", f"{100 * total / len(jobs):.1f}%", "")
-    Console().print(table)
+    total = print_per_task(f"{policy.name} on {args.suite}, {starts} ({render} render)", lines, ("mean steps",))
     if args.out:
         write_summary(
             args.out,
