@@ -28,6 +28,25 @@ def print_per_task(title: str, lines: list[tuple[int, str, int, int, list[str]]]
     return total
 
 
+def planned_episode(args, sim, policy, library, cfg, value_fn, video, **extra):
+    """`run_planned_episode` with the flags every planning command shares (init state, budget, workers, seed)."""
+    from vvlaps.eval.planning import run_planned_episode
+
+    return run_planned_episode(
+        sim,
+        policy,
+        library,
+        args.init_state,
+        args.budget,
+        cfg,
+        value_fn=value_fn,
+        workers=args.workers,
+        seed=args.seed,
+        video=video,
+        **extra,
+    )
+
+
 def write_summary(path: str, args, **fields) -> None:
     """A command's JSON summary: its own fields, then the resolved config (every flag) and the provenance."""
     from vvlaps.io import write_json

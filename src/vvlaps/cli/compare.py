@@ -6,7 +6,7 @@ import argparse
 from typing import TYPE_CHECKING, Any
 
 from vvlaps.cli.args import nonneg_int, output_file, positive_float, positive_int, search_option
-from vvlaps.cli.common import planning_inputs, policy_spec
+from vvlaps.cli.common import planned_episode, planning_inputs, policy_spec
 
 if TYPE_CHECKING:
     from vvlaps.eval.runner import EpisodeResult
@@ -36,7 +36,6 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from vvlaps.errors import ConfigError
-    from vvlaps.eval.planning import run_planned_episode
     from vvlaps.eval.runner import run_episode
     from vvlaps.eval.video import VideoRecorder
     from vvlaps.io import write_json
@@ -61,20 +60,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     results = [run_episode(sim, policy, args.init_state, seed=args.seed)]
     for vf in (None, value_fn):
         video = VideoRecorder(args.video) if (args.video and vf is not None) else None
-        results.append(
-            run_planned_episode(
-                sim,
-                policy,
-                library,
-                args.init_state,
-                args.budget,
-                cfg,
-                value_fn=vf,
-                workers=args.workers,
-                seed=args.seed,
-                video=video,
-            )
-        )
+        results.append(planned_episode(args, sim, policy, library, cfg, vf, video))
         if video is not None:
             video.save()
     rows = [_summary(r) for r in results]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int, search_option
-from vvlaps.cli.common import planning_inputs, policy_spec, print_per_task, write_summary
+from vvlaps.cli.common import planned_episode, planning_inputs, policy_spec, print_per_task, write_summary
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -61,23 +61,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             sim, policy, args.init_state, seed=args.seed, video=video, config=config, reset_seed=args.reset_seed
         )
     else:
-        from vvlaps.eval.planning import run_planned_episode
-
         library, cfg, value_fn = planning
         config["search"] = cfg.to_json()
-        result = run_planned_episode(
-            sim,
-            policy,
-            library,
-            args.init_state,
-            args.budget,
-            cfg,
-            value_fn=value_fn,
-            workers=args.workers,
-            seed=args.seed,
-            video=video,
-            config=config,
-            reset_seed=args.reset_seed,
+        result = planned_episode(
+            args, sim, policy, library, cfg, value_fn, video, config=config, reset_seed=args.reset_seed
         )
     if video is not None:
         video.save()
