@@ -20,7 +20,7 @@ def tracked_files() -> list[Path]:
 def offending_lines(paths: list[Path]) -> list[str]:
     hits = []
     for p in paths:
-        if p.suffix not in TEXT_SUFFIXES or not p.is_file() or p.name == Path(__file__).name:
+        if p.suffix not in TEXT_SUFFIXES or not p.is_file():
             continue
         for n, line in enumerate(p.read_text(encoding="utf-8", errors="replace").splitlines(), start=1):
             if FORBIDDEN.search(line):
@@ -36,6 +36,7 @@ def test_no_tracked_file_reaches_outside_the_repository():
 
 def test_the_check_catches_a_reference(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text('LIB = Path(__file__).parents[2] / "shared" / "data"\n# see LIBERO_FACTS.md\n')
+    # Built from pieces so that this file itself names nothing it forbids.
+    bad.write_text(f'LIB = Path(__file__).parents[2] / "{"sha" + "red"}" / "data"\n# see {"LIBERO_" + "FACTS"}.md\n')
     hits = offending_lines([bad])
     assert len(hits) == 2
