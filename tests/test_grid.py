@@ -410,3 +410,25 @@ def test_paper_preset_yaml_and_the_missing_ray_message(art, tmp_path, monkeypatc
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pip install 'vvlaps[ray]'" in err[0]
     assert not (tmp_path / "r.sqlite").exists()
+
+
+def test_a_schema_1_store_is_read_but_refuses_new_conditions(tmp_path):
+    """Stores made before vvlaps-plus existed (schema 1) still open; a grid with vvlaps-plus on one stops in one
+    line before any episode, and a new store takes every condition."""
+    import sqlite3
+
+    from vvlaps.errors import ConfigError
+    from vvlaps.store import ResultStore
+
+    old = tmp_path / "old.sqlite"
+    with ResultStore(old) as store:
+        store.check_conditions(("vla", "vvlaps-plus"))  # a new store holds every condition
+    db = sqlite3.connect(old)
+    db.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+    db.commit()
+    db.close()
+    with ResultStore(old) as store:
+        assert store.schema_version == 1
+        store.check_conditions(("vla", "vlaps", "vvlaps"))
+        with pytest.raises(ConfigError, match="cannot hold condition\\(s\\) vvlaps-plus; pass a new --db"):
+            store.check_conditions(("vla", "vvlaps-plus"))

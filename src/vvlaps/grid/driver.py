@@ -64,6 +64,7 @@ def run_grid(
     )
     plan = GridPlan.build(cfg)
     with ResultStore(cfg.db) as store:
+        store.check_conditions(cfg.conditions)
         store.put_config(plan.config_hash, plan.resolved)
         summaries = store.summaries()
         todo = [j for j in plan.jobs if j.key not in summaries]

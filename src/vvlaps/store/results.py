@@ -23,7 +23,12 @@ from typing import Any
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+from vvlaps.conditions import CONDITIONS
+
+# 2: the condition column admits every name in `vvlaps.conditions.CONDITIONS` (1 admitted vla, vlaps, vvlaps
+# only). A version-1 store is still read and written, except for the conditions it cannot hold.
+SCHEMA_VERSION = 2
+_V1_CONDITIONS = ("vla", "vlaps", "vvlaps")
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -38,7 +43,7 @@ CREATE TABLE IF NOT EXISTS episodes (
     episode_key TEXT NOT NULL UNIQUE,
     config_hash TEXT NOT NULL REFERENCES configs(config_hash),
     settings_hash TEXT NOT NULL,
-    condition TEXT NOT NULL CHECK (condition IN ('vla', 'vlaps', 'vvlaps')),
+    condition TEXT NOT NULL CHECK (condition IN ({conditions})),
     suite TEXT NOT NULL,
     task_id INTEGER NOT NULL,
     init_state INTEGER NOT NULL,
@@ -200,15 +205,28 @@ class ResultStore:
         self.db.execute("PRAGMA foreign_keys=ON")
         with self._tx():
             # Statement by statement: executescript() would COMMIT the open transaction first.
-            for stmt in filter(str.strip, SCHEMA.split(";\n")):
+            schema = SCHEMA.replace("{conditions}", ", ".join(f"'{c}'" for c in CONDITIONS))
+            for stmt in filter(str.strip, schema.split(";\n")):
                 self.db.execute(stmt)
             self.db.execute(
                 "INSERT INTO meta (key, value) VALUES ('schema_version', ?) ON CONFLICT(key) DO NOTHING",
                 (str(SCHEMA_VERSION),),
             )
         version = self.db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0]
-        if int(version) != SCHEMA_VERSION:
-            raise ConfigError(f"{self.path} has results schema {version}; this vvlaps reads {SCHEMA_VERSION}")
+        if int(version) not in (1, SCHEMA_VERSION):
+            raise ConfigError(f"{self.path} has results schema {version}; this vvlaps reads 1 and {SCHEMA_VERSION}")
+        self.schema_version = int(version)
+
+    def check_conditions(self, conditions) -> None:
+        """Refuse, before any episode runs, a condition this store's schema cannot hold."""
+        if self.schema_version == 1 and set(conditions) - set(_V1_CONDITIONS):
+            from vvlaps.errors import ConfigError
+
+            extra = sorted(set(conditions) - set(_V1_CONDITIONS))
+            raise ConfigError(
+                f"{self.path} was made by an older vvlaps and cannot hold condition(s) {', '.join(extra)}",
+                "pass a new --db for them",
+            )
 
     @contextmanager
     def _tx(self) -> Iterator[None]:
