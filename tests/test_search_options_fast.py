@@ -73,6 +73,14 @@ def test_pruned_children_are_never_selected():
     assert tree.visits[kept].sum() == res.stats.iterations
 
 
+def test_pruning_by_prior_value_never_rolls_out_a_pruned_child():
+    res = search(BASE.replace(expansion="all", prune_top_k=1, prune_by="prior_value", iterations=6))
+    tree = res.tree
+    for v in range(tree.size):
+        if tree.pruned[v]:
+            assert tree.visits[v] == 0 and not tree.evaluated[v]
+
+
 def test_reroot_keeps_visit_counts_and_the_next_search_grows_it():
     first = search(BASE.replace(iterations=14))
     tree = first.tree

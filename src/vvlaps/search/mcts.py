@@ -148,8 +148,9 @@ class MCTS:
         if wins:
             best = max(wins, key=lambda c: tree.prior[c])
             return Outcome(1.0, best, plan_to(tree, best))
-        self._prune(tree, np.asarray(kids), stats)
-        c = self._best(tree, v, tree.expanded_children(v))
+        kids = np.asarray(kids)
+        self._prune(tree, kids, stats)
+        c = self._best(tree, v, kids[~tree.pruned[kids]])
         claim.add(c)  # no other iteration may evaluate c while this one does
         return (yield from self._evaluate(tree, c, stats))
 
