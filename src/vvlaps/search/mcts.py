@@ -125,7 +125,6 @@ class MCTS:
             leaf = yield from self.leaf(self.model, rep.state, entry, stats)
             ret, solution = leaf.ret, (None if leaf.actions is None else [*tree.chunks_to(v), chunk, *leaf.actions])
         child = tree.add_node(rep.state, v, k, success=rep.success, terminal=rep.done, steps=rep.steps)
-        tree.evaluated[child] = True
         if entry is not None:
             self._timed_instantiate(tree, child, entry, decision, stats)
         return Outcome(ret, child, solution)
