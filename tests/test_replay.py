@@ -60,11 +60,14 @@ def test_bit_exact_replay(suite):
         assert_same(replay(sim, root, chunks), reference)
         assert_same(replay(sim, mid, chunks[3:]), reference[3:])
 
-        # Our one-forward-pass stepping (vvlaps.sim.stepping) against robosuite's own env.step.
-        assert sim.split_step
+        # Our one-forward-pass stepping (vvlaps.sim.stepping) against robosuite's own env.step, and with
+        # robosuite's own controller code in place of vvlaps.sim.arm_control.
+        assert sim.split_step and sim.fast_arm
         sim.split_step = False
         assert_same(replay(sim, root, chunks), reference)
-        sim.split_step = True
+        sim.split_step, sim.fast_arm = True, False
+        assert_same(replay(sim, root, chunks), reference)
+        sim.fast_arm = True
 
         # A pickled snapshot, restored in a second process with its own, differently reset env.
         restored = pickle.loads(pickle.dumps(root))

@@ -21,7 +21,7 @@ from vvlaps.errors import ConfigError, EpisodeFinishedError, StateMismatchError
 from vvlaps.sim import gl
 from vvlaps.sim.fast_render import FastRenderConfig, apply_fast_render
 from vvlaps.sim.state import SimState
-from vvlaps.sim.stepping import step_control, supports_split_step
+from vvlaps.sim.stepping import arm_control, step_control, supports_split_step
 from vvlaps.sim.suites import TaskSpec
 from vvlaps.sim.types import DEFAULT_CAMERAS, CameraSpec, Observation, RenderMode, Scene, StepResult
 
@@ -68,6 +68,8 @@ class LiberoSimulator:
             only set qpos/qvel, and LIBERO moves fixtures such as cabinets by ±1 cm at reset).
         split_step: step with one MuJoCo forward pass per substep (`vvlaps.sim.stepping`, bit-identical and
             ~1.5x faster); ``False`` calls robosuite's own ``env.step``.
+        fast_arm: with ``split_step``, compute the OSC controller and gripper of the substeps that set no goal in
+            `vvlaps.sim.arm_control` (bit-identical, ~2x faster control steps); ``False`` keeps robosuite's code.
     """
 
     def __init__(
@@ -77,6 +79,7 @@ class LiberoSimulator:
         layout_seed: int = 0,
         fast_render: FastRenderConfig | None = None,
         split_step: bool = True,
+        fast_arm: bool = True,
     ) -> None:
         if render not in ("exact", "fast"):
             raise ConfigError(f"unknown render mode '{render}'", "use --render exact or --render fast")
@@ -85,6 +88,8 @@ class LiberoSimulator:
         self.layout_seed = layout_seed
         self._fast_cfg = fast_render or FastRenderConfig()
         self.split_step = split_step
+        self.fast_arm = fast_arm
+        self._arm = None  # the ArmControl of the current env's controller (`stepping.arm_control`)
         self._wrapper = None  # libero ControlEnv, built on first use
         self._render_ctx = None
         self._fixture_home: list[tuple[int, np.ndarray, np.ndarray]] = []  # set by _build
@@ -274,8 +279,11 @@ class LiberoSimulator:
         env, steps, reward = self.env, 0, 0.0
         split = self.split_step and supports_split_step(env)
         limit = self.task.protocol.max_steps - self.episode_steps
+        if split and self.fast_arm:
+            self._arm = arm_control(env, self._arm)
+        arm = self._arm if split and self.fast_arm else None
         for a in actions[:limit]:
-            reward = step_control(env, a) if split else env.step(a)[1]
+            reward = step_control(env, a, arm) if split else env.step(a)[1]
             steps += 1
             if reward > 0:  # LIBERO's reward is 1.0 exactly when `_check_success()` holds
                 self._success = True

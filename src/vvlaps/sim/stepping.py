@@ -8,6 +8,9 @@ those and writes ``ctrl``, ``mj_step2`` (actuation, acceleration, constraint sol
 Euler and implicit integrators this is bit-identical to ``mj_step`` (tests/test_replay.py checks it against
 ``env.step`` on every suite's first task); RK4 falls back to ``env.step``.
 
+In the substeps after the first, the controller and gripper computation runs through `vvlaps.sim.arm_control`
+when the env fits it (same arithmetic without robosuite's per-call glue; ~2x faster control steps).
+
 What ``env.step`` also does and this skips: observable updates (all observables are disabled in our envs; the
 simulator reads the sensors it needs when an observation is asked for) and building an observation dict.
 """
@@ -16,6 +19,8 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+
+from vvlaps.sim.arm_control import ArmControl
 
 
 def _no_forward() -> None:
@@ -26,8 +31,18 @@ def supports_split_step(env) -> bool:
     return int(env.sim.model._model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
 
 
-def step_control(env, action: np.ndarray) -> float:
-    """Advance ``env`` (a LIBERO/robosuite env) by one control step of ``action``; returns the reward."""
+def arm_control(env, cached: ArmControl | None) -> ArmControl | None:
+    """``cached`` if it still belongs to ``env``'s controller (robosuite builds a new one at every reset), else
+    a new `ArmControl`, or None when the env's robot does not fit it."""
+    if cached is not None and cached.c is env.robots[0].controller and cached.d is env.sim.data._data:
+        return cached
+    return ArmControl(env) if ArmControl.fits(env) else None
+
+
+def step_control(env, action: np.ndarray, arm: ArmControl | None = None) -> float:
+    """Advance ``env`` (a LIBERO/robosuite env) by one control step of ``action``; returns the reward.
+
+    ``arm``: `arm_control(env, ...)` to compute the substeps after the first without robosuite's glue."""
     if env.done:
         raise ValueError("executing action in terminated episode")  # as robosuite's own step
     env.timestep += 1
@@ -38,7 +53,10 @@ def step_control(env, action: np.ndarray) -> float:
     try:
         for _ in range(int(env.control_timestep / env.model_timestep)):
             mujoco.mj_step1(m, d)
-            env._pre_action(action, policy_step)
+            if arm is None or policy_step:  # the goal-setting substep always takes robosuite's own path
+                env._pre_action(action, policy_step)
+            else:
+                arm.substep(action)
             mujoco.mj_step2(m, d)
             policy_step = False
     finally:
