@@ -122,6 +122,9 @@ def run_parallel_episodes(n: int, spec: str, task, lib_path, cfg, render: str, s
 
 
 def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, seconds: float, seed: int):
+    import torch
+
+    from vvlaps.runtime.workers import driver_threads
     from vvlaps.search.mcts import MCTS
     from vvlaps.search.pool import InProcessPool, ProcessPool
     from vvlaps.sim.libero import LiberoSimulator
@@ -129,15 +132,18 @@ def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, s
     sim = LiberoSimulator(task, render=render)
     root = sim.reset(0)
     obs = sim.observe(policy.cameras)
+    threads = torch.get_num_threads()
     if workers == 1:
         pool = InProcessPool(sim)
     else:
+        torch.set_num_threads(driver_threads(workers))  # as `vvlaps run --workers N` runs (eval.planning.make_pool)
         pool = ProcessPool(task, workers, render)
         pool.warm_up(root, policy.cameras)  # build the workers' envs and GL contexts outside the timed window
     mcts = MCTS(policy, library, cfg, pool, seed=seed)
     t0 = time.perf_counter()
     res = mcts.search(root, obs, task.instruction, t0 + seconds)
     wall = time.perf_counter() - t0
+    torch.set_num_threads(threads)
     pool.close()
     sim.close()
     st = res.stats

@@ -55,6 +55,7 @@ def machine() -> dict[str, Any]:
         "python": platform.python_version(),
         "cpus": os.cpu_count(),
         "mujoco_gl": os.environ.get("MUJOCO_GL", ""),
+        "lp_num_threads": os.environ.get("LP_NUM_THREADS", ""),
         "torch_threads": torch.get_num_threads() if torch is not None else None,
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS", ""),
     }

@@ -12,6 +12,7 @@ from vvlaps.eval.runner import DecisionRecord, EpisodeResult
 from vvlaps.eval.video import VideoRecorder
 from vvlaps.policies.base import PolicyOutput
 from vvlaps.runtime.rollout import Decision, rollout
+from vvlaps.runtime.workers import driver_threads, pin_torch_threads
 from vvlaps.search.cache import SearchCaches
 from vvlaps.search.config import SearchConfig
 from vvlaps.search.library import ChunkLibrary
@@ -24,8 +25,12 @@ from vvlaps.sim.types import Observation
 
 
 def make_pool(sim, workers: int):
-    """``workers == 1``: search in the episode's own simulator (it is restored after each search)."""
-    return InProcessPool(sim) if workers == 1 else ProcessPool(sim.task, workers, sim.render_mode)
+    """``workers == 1``: search in the episode's own simulator (it is restored after each search). With worker
+    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned."""
+    if workers == 1:
+        return InProcessPool(sim)
+    pin_torch_threads(driver_threads(workers))
+    return ProcessPool(sim.task, workers, sim.render_mode)
 
 
 class SearchAgent:

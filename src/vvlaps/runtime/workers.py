@@ -98,6 +98,13 @@ def pin_torch_threads(threads: int) -> None:
         _TORCH_PINNED = True
 
 
+def driver_threads(workers: int) -> int:
+    """Torch threads for a process whose search drives ``workers`` simulator processes: the cores they leave,
+    at least one. On 2 cores with 2 workers the parent's default 2 OpenMP threads spin against the workers:
+    79 simulated steps/s against 98 with one thread (benchmarks/search_throughput.py's "ours x2")."""
+    return max(1, (os.cpu_count() or 1) - workers)
+
+
 def exit_with_parent(parent: int) -> None:
     """A thread that ends this worker once its parent is gone (even SIGKILLed).
 

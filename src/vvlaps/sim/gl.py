@@ -13,6 +13,10 @@ _BACKENDS = {"egl": "egl", "osmesa": "osmesa", "glfw": None}
 os.environ.setdefault("MUJOCO_GL", "egl")
 if _BACKENDS.get(os.environ["MUJOCO_GL"]):
     os.environ.setdefault("PYOPENGL_PLATFORM", _BACKENDS[os.environ["MUJOCO_GL"]])
+# Mesa's software rasteriser (llvmpipe) starts one render thread per CPU in every process. Our two 128x128
+# cameras render as fast on one thread (18.4 vs 17.9 ms measured on 2 cores), and with one simulator per core
+# (search workers, grid episodes) the extra threads only compete with the other processes. Set it to override.
+os.environ.setdefault("LP_NUM_THREADS", "1")
 
 
 class _DropMacroWarnings(logging.Filter):
