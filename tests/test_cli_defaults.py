@@ -16,13 +16,23 @@ from vvlaps.cli import build_parser
 from vvlaps.cli.args import Parser
 from vvlaps.cli.fields import add_fields, field_default, from_args
 from vvlaps.cli.grid import _grid_config
+from vvlaps.data.config import CollectConfig
 from vvlaps.errors import ConfigError
 from vvlaps.grid.config import GridConfig, load_grid_config
 from vvlaps.policies.compact.config import CompactConfig, TrainConfig
 from vvlaps.value.config import ValueTrainConfig
 
-REQUIRED = {"train-policy": ["--data", "{IN}", "--out", "{DIR}"], "train-value": ["--data", "d.h5", "--out", "{DIR}"]}
-CONFIGS = {"train-policy": {TrainConfig, CompactConfig}, "train-value": {ValueTrainConfig}, "grid": {GridConfig}}
+REQUIRED = {
+    "train-policy": ["--data", "{IN}", "--out", "{DIR}"],
+    "train-value": ["--data", "d.h5", "--out", "{DIR}"],
+    "collect": ["--out", "{FILE}"],
+}
+CONFIGS = {
+    "train-policy": {TrainConfig, CompactConfig},
+    "train-value": {ValueTrainConfig},
+    "grid": {GridConfig},
+    "collect": {CollectConfig},
+}
 OVERLAID = {"grid"}  # flags laid over a preset / YAML config: they default to None (only typed flags count)
 # Sample text for the text fields (the numbers, switches and choices are generated below).
 TEXT = {
@@ -53,7 +63,7 @@ def _generated(parser: argparse.ArgumentParser) -> dict[str, list[argparse.Actio
 
 def _argv(command: str, tmp_path) -> list[str]:
     (tmp_path / "in.h5").touch()
-    fill = {"{IN}": str(tmp_path / "in.h5"), "{DIR}": str(tmp_path / "out")}
+    fill = {"{IN}": str(tmp_path / "in.h5"), "{DIR}": str(tmp_path / "out"), "{FILE}": str(tmp_path / "x.h5")}
     return [command, *(fill.get(a, a) for a in REQUIRED.get(command, []))]
 
 
@@ -84,6 +94,7 @@ def test_every_flag_from_a_config_field_has_its_default_help_and_check(tmp_path)
     assert {c: {a.config_field[0] for a in acts} for c, acts in generated.items()} == CONFIGS
     fields_of = {cls: {f.name: f for f in dataclasses.fields(cls)} for cls in set().union(*CONFIGS.values())}
     assert {a.dest for a in generated["train-value"]} == set(fields_of[ValueTrainConfig]), "every field a flag"
+    assert {a.dest for a in generated["collect"]} == set(fields_of[CollectConfig]), "every field a flag"
     assert {a.dest for a in generated["grid"]} == set(fields_of[GridConfig]) - {"suite_tasks", "search", "value_head"}
     for command, actions in generated.items():
         for action in actions:
@@ -136,6 +147,7 @@ FLAGS = {
     "grid": "address backend budgets conditions config db dry-run init-states library limits max-steps name no-live "
     "policy preset progress-every render retries search search-preset search-workers seeds suites tasks threads "
     "value-head videos workers",
+    "collect": "episodes-per-state gamma gamma-per-decision init-states noise out policy render suite tasks workers",
 }
 
 

@@ -96,7 +96,12 @@ def test_reroot_keeps_visit_counts_and_the_next_search_grows_it():
         assert sub.children[p, sub.edge[v]] == v and sub.depth[v] == sub.depth[p] + 1
     n0 = sub.visits[0]
     again = run_search(
-        ChainWorld(), SLOW, chain_library(), BASE.replace(iterations=3), value_fn=ChainValue(), root=sub.states[0],
+        ChainWorld(),
+        SLOW,
+        chain_library(),
+        BASE.replace(iterations=3),
+        value_fn=ChainValue(),
+        root=sub.states[0],
         reuse=sub,
     )
     assert again.stats.reused_nodes == len(below) and again.tree.visits[0] == n0 + 3

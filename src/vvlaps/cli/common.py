@@ -1,6 +1,32 @@
-"""Helpers shared by the sub-commands."""
+"""Helpers shared by the sub-commands, and the flags several of them take (one definition, one default each)."""
 
 from __future__ import annotations
+
+import argparse
+
+from vvlaps.cli.args import nonneg_int, positive_int, search_option
+
+DEFAULT_SUITE = "libero_object"  # the suite with shipped bundles
+
+
+def add_suite_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--suite", default=DEFAULT_SUITE, help=f"a LIBERO suite (default {DEFAULT_SUITE})")
+
+
+def add_planning_flags(p: argparse.ArgumentParser) -> None:
+    """What `vvlaps run` and `vvlaps compare` both take: the task, the seed and the search's inputs."""
+    add_suite_flag(p)
+    p.add_argument("--task", type=int, default=0, help="task id in the suite (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="episode seed: search sampling (default 0)")
+    p.add_argument(
+        "--workers", type=positive_int, default=1, help="simulator worker processes for the search (1: in-process)"
+    )
+    p.add_argument("--preset", default="paper", help="search preset, e.g. paper, vvlaps-plus (default paper)")
+    p.add_argument(
+        "--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="override search options, e.g. c_puct=1.4"
+    )
+    p.add_argument("--library", help="action-chunk library (.npy or a shipped name); default: the policy's own")
+    p.add_argument("--value", help="value head directory (V-VLAPS); default: the one shipped with the policy")
 
 
 def policy_spec(text: str) -> str:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING, Any
 
-from vvlaps.cli.args import nonneg_int, output_file, positive_float, positive_int, search_option
-from vvlaps.cli.common import planned_episode, planning_inputs, policy_spec
+from vvlaps.cli.args import output_file, positive_float
+from vvlaps.cli.common import add_planning_flags, planned_episode, planning_inputs, policy_spec
 
 if TYPE_CHECKING:
     from vvlaps.eval.runner import EpisodeResult
@@ -118,16 +118,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     c = sub.add_parser("compare", help="one episode under VLA, VLAPS and V-VLAPS, side by side")
     c.add_argument("--policy", default="compact", help="a VLA spec or checkpoint directory (default: the shipped one)")
-    c.add_argument("--suite", default="libero_object")
-    c.add_argument("--task", type=int, default=0)
-    c.add_argument("--init-state", type=int, default=0)
+    add_planning_flags(c)
+    c.add_argument("--init-state", type=int, default=0, help="a fixed init state (default 0)")
     c.add_argument("--budget", type=positive_float, default=120.0, help="wall budget of each planned episode (s)")
-    c.add_argument("--workers", type=positive_int, default=1)
-    c.add_argument("--preset", default="paper")
-    c.add_argument("--search", nargs="*", type=search_option, metavar="KEY=VALUE")
-    c.add_argument("--library", help="default: the one shipped with the policy")
-    c.add_argument("--value", help="default: the value head shipped with the policy")
-    c.add_argument("--seed", type=nonneg_int, default=0)
     c.add_argument("--video", type=output_file, help="mp4 of the V-VLAPS episode (its folder must exist)")
     c.add_argument("--out", type=output_file, help="JSON with the three episode records (its folder must exist)")
     c.set_defaults(func=_cmd_compare)

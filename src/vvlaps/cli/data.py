@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 
 from vvlaps.cli.args import discount, input_file, nonneg_float, nonneg_int, output_file, positive_int
-from vvlaps.cli.common import policy_spec
+from vvlaps.cli.common import add_suite_flag, policy_spec
+from vvlaps.cli.fields import add_fields
+from vvlaps.data.config import CollectConfig
 
 
 def _cmd_demos_generate(args: argparse.Namespace) -> int:
@@ -134,7 +136,7 @@ def _cmd_build_library(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:
     dm = sub.add_parser("demos", help="demonstration datasets").add_subparsers(dest="demos_command", required=True)
     g = dm.add_parser("generate", help="scripted-expert demos from seeded random resets (LIBERO hdf5 layout)")
-    g.add_argument("--suite", default="libero_object")
+    add_suite_flag(g)
     g.add_argument("--tasks", help="task ids, e.g. 0-9 (default: all)")
     g.add_argument("--per-task", type=positive_int, default=50, help="successful demos per task")
     g.add_argument(
@@ -156,27 +158,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     co = sub.add_parser("collect", help="plain VLA rollouts with readouts and Monte Carlo targets (resumable)")
     co.add_argument("--policy", default="compact", help="a VLA spec or checkpoint directory")
-    co.add_argument("--suite", default="libero_object")
+    add_suite_flag(co)
     co.add_argument("--tasks", help="task ids (default: all)")
-    co.add_argument("--init-states", default="0,3,6,9", help="the paper's value-data init states")
-    co.add_argument("--episodes-per-state", type=positive_int, default=10)
-    co.add_argument(
-        "--gamma-per-decision",
-        type=discount,
-        default=0.99,
-        help="discount of G_t per decision (one chunk), not per control step",
-    )
+    add_fields(co, CollectConfig)
     co.add_argument(  # the flag's old name, kept working
         "--gamma", type=discount, dest="gamma_per_decision", default=argparse.SUPPRESS, help=argparse.SUPPRESS
     )
-    co.add_argument(
-        "--noise",
-        type=nonneg_float,
-        default=0.05,
-        help="std of the seeded noise on executed arm actions for episodes k >= 1 (k = 0 is noise-free)",
-    )
     co.add_argument("--render", choices=["exact", "fast"], help="default: the policy's training render mode")
-    co.add_argument("--workers", type=positive_int, default=2)
     co.add_argument("--out", type=output_file, required=True, help="the .h5 to write (its folder must exist)")
     co.set_defaults(func=_cmd_collect)
 

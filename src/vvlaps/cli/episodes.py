@@ -4,8 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int, search_option
-from vvlaps.cli.common import planned_episode, planning_inputs, policy_spec, print_per_task, write_summary
+from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int
+from vvlaps.cli.common import (
+    add_planning_flags,
+    add_suite_flag,
+    planned_episode,
+    planning_inputs,
+    policy_spec,
+    print_per_task,
+    write_summary,
+)
 
 
 def _cmd_tasks(args: argparse.Namespace) -> int:
@@ -217,8 +225,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.set_defaults(func=_cmd_tasks)
 
     r = sub.add_parser("run", help="run one episode under the LIBERO evaluation protocol")
-    r.add_argument("--suite", default="libero_object")
-    r.add_argument("--task", type=int, default=0)
+    add_planning_flags(r)
     start = r.add_mutually_exclusive_group()
     start.add_argument("--init-state", type=int, default=0, help="a fixed init state (the evaluation's)")
     start.add_argument(
@@ -234,7 +241,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=["libero", "vlaps"],
         help="max_steps per suite: LIBERO's standard or the public VLAPS code's",
     )
-    r.add_argument("--seed", type=nonneg_int, default=0)
     r.add_argument(
         "--planner",
         default="none",
@@ -242,22 +248,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="none: the reactive VLA; vlaps: MCTS with VLA priors; vvlaps: plus the value head",
     )
     r.add_argument("--budget", type=positive_float, help="wall-time budget of the whole episode in seconds (planners)")
-    r.add_argument(
-        "--workers", type=positive_int, default=1, help="simulator worker processes for the search (1: in-process)"
-    )
-    r.add_argument("--preset", default="paper", help="search preset: paper, vlaps-public, reference, debug")
-    r.add_argument(
-        "--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="override search options, e.g. c_puct=1.4"
-    )
-    r.add_argument("--library", help="action-chunk library (.npy); default: the one shipped with the policy")
-    r.add_argument("--value", help="value head directory (vvlaps); default: the one shipped with the policy")
     r.add_argument("--video", type=output_file, help="write an mp4 of the episode here (its folder must exist)")
     r.add_argument("--out", type=output_file, help="write the episode's JSON record here (its folder must exist)")
     r.set_defaults(func=_cmd_run)
 
     ex = sub.add_parser("experts", help="scripted experts").add_subparsers(dest="experts_command", required=True)
     e = ex.add_parser("eval", help="per-task success of the scripted expert")
-    e.add_argument("--suite", default="libero_object")
+    add_suite_flag(e)
     e.add_argument("--tasks", help="task ids, e.g. 0-9 or 0,3 (default: all)")
     group = e.add_mutually_exclusive_group()
     group.add_argument("--init-states", help="fixed init states, e.g. 0-9 (default: random resets)")
@@ -271,7 +268,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     ep = sub.add_parser("eval-policy", help="reactive success on the fixed init states, per task")
     ep.add_argument("--policy", required=True, help="a checkpoint directory or a policy spec (compact:DIR, expert)")
-    ep.add_argument("--suite", default="libero_object")
+    add_suite_flag(ep)
     ep.add_argument("--tasks", help="task ids (default: all)")
     starts = ep.add_mutually_exclusive_group()
     starts.add_argument("--init-states", help="fixed init states, e.g. 0-9 (the default): the evaluation")

@@ -20,6 +20,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from vvlaps.data.config import CollectConfig
 from vvlaps.errors import ConfigError
 from vvlaps.io import atomic_path
 from vvlaps.policies.wrappers import NoisyPolicy
@@ -27,8 +28,10 @@ from vvlaps.progress import JobProgress
 from vvlaps.runtime.rollout import Decision, Start, rollout
 from vvlaps.runtime.workers import run_parallel, worker_policy, worker_simulator
 
-DEFAULT_NOISE = 0.05
 FORMAT = "vvlaps-rollouts/1"
+
+
+DEFAULT_NOISE = CollectConfig.noise
 
 
 @dataclass(frozen=True)
@@ -84,10 +87,10 @@ def collect_rollouts(
     init_states: list[int],
     episodes_per_state: int,
     out: str | Path,
-    gamma: float = 0.99,
-    noise: float = DEFAULT_NOISE,
+    gamma: float = CollectConfig.gamma_per_decision,
+    noise: float = CollectConfig.noise,
     render: str | None = None,
-    workers: int = 2,
+    workers: int = CollectConfig.workers,
     progress: bool = True,
     keep_parts: bool = False,
 ) -> dict[str, float]:
