@@ -231,6 +231,7 @@ class MCTS:
         else:
             stats.reused_nodes = tree.size
             tree.grow(tree.size + capacity)
+            tree.created[0] = t_start  # the root is this search's: its reused nodes date from before it (< 0)
         if tree.n_cand[0] == 0:
             (entry,) = self.model.policy_batch([(root_state, root_obs)], instruction, stats)
             self._instantiate(tree, 0, entry, decision)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +45,7 @@ class Tree:
     vla_chunk: np.ndarray = field(init=False)  # float32[N, H, 7]: the VLA's own chunk at the node
     evaluated: np.ndarray = field(init=False)  # bool[N]: its leaf evaluation has been backed up
     pruned: np.ndarray = field(init=False)  # bool[N]: cut at expansion; never selected
+    created: np.ndarray = field(init=False)  # float64[N]: time.perf_counter() when added (the viewer's timeline)
     states: list[SimState | None] = field(init=False)
     size: int = 0
 
@@ -67,6 +69,7 @@ class Tree:
         self.vla_chunk = np.zeros((n, h, 7), np.float32)
         self.evaluated = np.zeros(n, bool)
         self.pruned = np.zeros(n, bool)
+        self.created = np.full(n, np.nan)
         self.states = [None] * n
 
     # ------------------------------------------------------------------ building
@@ -84,6 +87,7 @@ class Tree:
         v = self.size
         self.size += 1
         self.states[v] = state
+        self.created[v] = time.perf_counter()
         self.parent[v], self.edge[v] = parent, edge
         if parent >= 0:
             self.depth[v] = self.depth[parent] + 1
@@ -181,7 +185,7 @@ class Tree:
 _NODE_ARRAYS = {
     "parent": -1, "edge": -1, "depth": 0, "visits": 0.0, "value_sum": 0.0, "prior": 0.0, "success": False,
     "terminal": False, "value_est": np.nan, "steps": 0, "children": UNEXPANDED, "cand": 0.0, "cand_prior": 0.0,
-    "cand_index": -1, "n_cand": 0, "vla_chunk": 0.0, "evaluated": False, "pruned": False,
+    "cand_index": -1, "n_cand": 0, "vla_chunk": 0.0, "evaluated": False, "pruned": False, "created": np.nan,
 }  # fmt: skip
 
 

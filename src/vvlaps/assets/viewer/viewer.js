@@ -1,0 +1,91 @@
+// vvlaps view: the page's behaviour (src/vvlaps/viewer/page.py inlines this file). No library, no network.
+// The SVG is drawn by Python; this script fills the side panel on a click and replays growth on the timeline.
+(function () {
+  "use strict";
+  var record = JSON.parse(document.getElementById("tree-data").textContent);
+  var nodes = record.nodes;
+  var panel = document.getElementById("panel");
+  var slider = document.getElementById("timeline");
+  var label = document.getElementById("timeline-label");
+  var zoom = document.getElementById("zoom");
+  var svg = document.getElementById("tree-svg");
+  var times = nodes.map(function (n) { return n.created === null ? 0 : n.created; });
+  var t0 = Math.min.apply(null, times), t1 = Math.max.apply(null, times);
+  var selected = null;
+
+  function fmt(x, digits) {
+    if (x === null || x === undefined) return "–";
+    if (typeof x === "boolean") return x ? "yes" : "no";
+    if (typeof x !== "number") return String(x);
+    return Number.isInteger(x) ? String(x) : x.toFixed(digits === undefined ? 4 : digits);
+  }
+
+  function row(name, value) {
+    return "<tr><th>" + name + "</th><td>" + fmt(value) + "</td></tr>";
+  }
+
+  function chunkTable(chunk) {
+    if (!chunk) return "<p>the root: no incoming chunk</p>";
+    var head = "<tr><th>step</th><th>x</th><th>y</th><th>z</th><th>rx</th><th>ry</th><th>rz</th><th>grip</th></tr>";
+    var body = chunk.map(function (a, i) {
+      return "<tr><th>" + i + "</th>" + a.map(function (v) { return "<td>" + v.toFixed(3) + "</td>"; }).join("") + "</tr>";
+    }).join("");
+    return '<table class="chunk" id="panel-chunk">' + head + body + "</table>";
+  }
+
+  function show(id) {
+    var n = nodes[id];
+    if (selected !== null) document.getElementById("node-" + selected).classList.remove("selected");
+    selected = id;
+    document.getElementById("node-" + id).classList.add("selected");
+    panel.setAttribute("data-node", String(id));
+    var onPath = record.executed.indexOf(id) >= 0;
+    panel.innerHTML =
+      "<h2>node " + id + (onPath ? " (executed)" : "") + "</h2><table>" +
+      row("N (visits)", n.visits) + row("Q", n.q) + row("Q_θ", n.value_est) + row("ψ (prior)", n.prior) +
+      row("U", n.u) + row("Q term", n.q_term) + row("λ_V·Q_θ term", n.value_term) + row("score", n.score) +
+      row("depth", n.depth) + row("steps", n.steps) + row("parent", n.parent) + row("candidate", n.edge) +
+      row("created (s)", n.created) + row("success", n.success) + row("terminal", n.terminal) +
+      row("pruned", !!n.pruned) + row("candidates", n.candidates) + "</table><h2>chunk</h2>" + chunkTable(n.chunk);
+  }
+
+  function replay() {
+    var t = t0 + (t1 - t0) * Number(slider.value) / Number(slider.max);
+    var shown = 0;
+    nodes.forEach(function (n, i) {
+      var hide = times[i] > t + 1e-12;
+      if (!hide) shown++;
+      document.getElementById("node-" + i).classList.toggle("hidden", hide);
+      var e = document.getElementById("edge-" + i);
+      if (e) e.classList.toggle("hidden", hide);
+      var s = document.getElementById("star-" + i);
+      if (s) s.classList.toggle("hidden", hide);
+    });
+    label.textContent = "t = " + t.toFixed(3) + " s, " + shown + "/" + nodes.length + " nodes";
+    label.setAttribute("data-visible", String(shown));
+  }
+
+  svg.addEventListener("click", function (ev) {
+    var target = ev.target;
+    if (target && target.id && target.id.indexOf("node-") === 0) show(Number(target.id.slice(5)));
+  });
+  slider.addEventListener("input", replay);
+  zoom.addEventListener("input", function () {
+    var f = Number(zoom.value);
+    svg.setAttribute("width", String(Number(svg.getAttribute("data-width")) * f));
+    svg.setAttribute("height", String(Number(svg.getAttribute("data-height")) * f));
+  });
+  document.getElementById("play").addEventListener("click", function () {
+    var v = 0;
+    slider.value = "0";
+    replay();
+    var timer = setInterval(function () {
+      v += Number(slider.max) / 100;
+      slider.value = String(Math.min(v, Number(slider.max)));
+      replay();
+      if (v >= Number(slider.max)) clearInterval(timer);
+    }, 40);
+  });
+  show(0);
+  replay();
+})();
