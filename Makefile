@@ -25,7 +25,8 @@ install: $(STAMP)
 DEMO_ARGS ?= --policy compact:libero_object_weak --suite libero_object --task 7 --init-state 0 --budget 60
 demo: $(STAMP)
 	mkdir -p demo  # vvlaps writes the files it is given, never the folders above them
-	$(BIN)/vvlaps compare $(DEMO_ARGS) --video demo/vvlaps_libero_object_t7_i0.mp4 --out demo/compare.json
+	$(BIN)/vvlaps compare $(DEMO_ARGS) --video demo/vvlaps_libero_object_t7_i0.mp4 --out demo/compare.json --trees demo/trees
+	$(BIN)/vvlaps view demo/trees/vvlaps --out demo/trees/vvlaps/index.html
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

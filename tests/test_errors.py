@@ -203,6 +203,9 @@ WRITERS = {
     "run --video": ["run", "--video", "{P}"],
     "compare --out": ["compare", "--out", "{P}"],
     "compare --video": ["compare", "--video", "{P}"],
+    "run --trees": ["run", "--planner", "vlaps", "--trees", "{P}"],
+    "compare --trees": ["compare", "--trees", "{P}"],
+    "view --out": ["view", "{IN}", "--out", "{P}"],
     "experts eval": ["experts", "eval", "--out", "{P}"],
     "eval-policy": ["eval-policy", "--policy", "expert", "--out", "{P}"],
     "demos generate": ["demos", "generate", "--out", "{P}"],
@@ -214,7 +217,7 @@ WRITERS = {
     "grid --db": ["grid", "--preset", "smoke", "--db", "{P}"],
     "report --out": ["report", "--db", "{IN}", "--out", "{P}"],
 }
-DIR_OUTPUTS = {"train-policy", "train-value", "value-report", "report --out"}
+DIR_OUTPUTS = {"train-policy", "train-value", "value-report", "report --out", "run --trees", "compare --trees"}
 
 
 @pytest.mark.parametrize("command", list(WRITERS))

@@ -119,10 +119,20 @@ def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
         str(video),
         "--out",
         str(out),
+        "--trees",
+        str(tmp_path / "trees"),
     )
     assert proc.returncode == 0, proc.stderr
     rec = json.loads(out.read_text())
     assert [r["condition"] for r in rec["summary"]] == ["vla", "vlaps", "vvlaps"]
+    # One tree per decision of each planned episode, each a record of that decision's search.
+    from vvlaps.search.record import load_tree
+
+    for e in rec["episodes"][1:]:
+        files = sorted((tmp_path / "trees" / e["condition"]).glob("decision_*.json.gz"))
+        assert len(files) == e["decisions"] > 0
+        first = load_tree(files[0])
+        assert first["decision"] == 0 and first["stats"]["iterations"] == e["decision_stats"][0]["iterations"]
     assert [e["condition"] for e in rec["episodes"]][1:] == ["vlaps", "vvlaps"]
     assert all(r["iterations"] > 0 for r in rec["summary"][1:]) and rec["summary"][0]["iterations"] == 0
     for r in rec["summary"][1:]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from vvlaps.cli.args import nonneg_int, positive_int, search_option
+from vvlaps.cli.args import nonneg_int, output_dir, positive_int, search_option
 
 DEFAULT_SUITE = "libero_object"  # the suite with shipped bundles
 
@@ -27,6 +27,11 @@ def add_planning_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--library", help="action-chunk library (.npy or a shipped name); default: the policy's own")
     p.add_argument("--value", help="value head directory (V-VLAPS); default: the one shipped with the policy")
+    p.add_argument(
+        "--trees",
+        type=output_dir,
+        help="write each search's tree here (decision_NNN.json.gz, after the episode); open with `vvlaps view`",
+    )
 
 
 def policy_spec(text: str) -> str:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vvlaps.cli.args import output_file, positive_float
@@ -58,9 +59,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         probe()
     sim = make_simulator(args.suite, args.task, render=default_render_mode(policy))
     results = [run_episode(sim, policy, args.init_state, seed=args.seed)]
+    if args.trees:
+        Path(args.trees).mkdir(exist_ok=True)
     for vf in (None, value_fn):
         video = VideoRecorder(args.video) if (args.video and vf is not None) else None
-        results.append(planned_episode(args, sim, policy, library, cfg, vf, video))
+        trees = Path(args.trees) / ("vvlaps" if vf is not None else "vlaps") if args.trees else None
+        results.append(planned_episode(args, sim, policy, library, cfg, vf, video, trees=trees))
         if video is not None:
             video.save()
     rows = [_summary(r) for r in results]
@@ -111,6 +115,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             },
         )
         print(f"wrote {args.out}" + (f" and {args.video}" if args.video else ""))
+    if args.trees:
+        print(f"trees in {args.trees}/vlaps and {args.trees}/vvlaps: vvlaps view {args.trees}/vvlaps")
     sim.close()
     return 0
 

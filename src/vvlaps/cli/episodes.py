@@ -72,7 +72,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         library, cfg, value_fn = planning
         config["search"] = cfg.to_json()
         result = planned_episode(
-            args, sim, policy, library, cfg, value_fn, video, config=config, reset_seed=args.reset_seed
+            args,
+            sim,
+            policy,
+            library,
+            cfg,
+            value_fn,
+            video,
+            config=config,
+            reset_seed=args.reset_seed,
+            trees=args.trees,
         )
     if video is not None:
         video.save()
@@ -94,6 +103,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         + extra
         + (f"; video {args.video}" if args.video else "")
         + (f"; result {args.out}" if args.out else "")
+        + (f"; trees {args.trees} (vvlaps view {args.trees})" if args.trees and planning is not None else "")
     )
     sim.close()
     return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,10 +45,13 @@ class SearchAgent:
 
     privileged = False  # the search observes as the VLA does
 
-    def __init__(self, sim, policy, mcts: MCTS, deadline: float) -> None:
+    def __init__(self, sim, policy, mcts: MCTS, deadline: float, keep_searches: bool = False) -> None:
         self.sim, self.mcts, self.deadline = sim, mcts, deadline
         self.name, self.cameras, self.chunk_len, self.readout_dim = policy.name, policy.cameras, policy.chunk_len, 0
         self.records: list[DecisionRecord] = []
+        # With ``keep_searches`` every SearchResult (tree included) is kept for `write_trees` after the episode,
+        # so recording trees costs the budget nothing (a tree is ~1 MB of arrays; an episode has tens).
+        self.searches: list[SearchResult] | None = [] if keep_searches else None
         self.budget_cut: list[int] = []  # decisions whose search the episode's own deadline cut
         self._last: SearchResult
         self._reuse: Tree | None = None
@@ -65,6 +69,8 @@ class SearchAgent:
         elif len(res.actions) == 0:  # its own cap ran out before anything was expanded: follow the VLA's chunk
             res.actions = res.tree.vla_chunk[0].copy()
         self._last = res
+        if self.searches is not None:
+            self.searches.append(res)
         return PolicyOutput(chunks=res.actions[None], readouts=np.zeros((1, 0), np.float32))
 
     def record(self, d: Decision) -> None:
@@ -81,6 +87,18 @@ class SearchAgent:
     def timed_out(self) -> bool:
         """The episode's budget ran out inside a search."""
         return bool(self.budget_cut)
+
+    def write_trees(self, out_dir: str | Path) -> list[Path]:
+        """One ``decision_NNN.json.gz`` per search (`vvlaps.search.record`, `vvlaps view`) in ``out_dir``."""
+        from vvlaps.search.record import build_record, write_tree
+
+        out = Path(out_dir)
+        out.mkdir(exist_ok=True)
+        valued = self.mcts.value_fn is not None
+        return [
+            write_tree(out / f"decision_{i:03d}.json.gz", build_record(res, i, self.mcts.cfg, with_value=valued))
+            for i, res in enumerate(self.searches or [])
+        ]
 
 
 def executed_subtree(tree: Tree, reached: SimState) -> Tree | None:
@@ -107,6 +125,7 @@ def run_planned_episode(
     pool=None,
     condition: str | None = None,
     reset_seed: int | None = None,
+    trees: str | Path | None = None,
 ) -> EpisodeResult:
     """One episode: the wall budget covers every search and every executed step of the episode.
 
@@ -114,6 +133,7 @@ def run_planned_episode(
     contexts costs seconds). When the budget runs out, or a search has nothing to execute (it expanded nothing
     before the deadline), the episode stops (``on_budget_exhausted=stop``) or the VLA acts reactively to the end
     (``vla``). ``reset_seed`` starts from a seeded random reset instead of ``init_state`` (then -1): validation.
+    ``trees``: a directory for one tree record per decision, written after the episode (outside the budget).
     """
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
@@ -128,7 +148,7 @@ def run_planned_episode(
     pool.warm_up(sim.snapshot(), policy.cameras)
     sim.observe(policy.cameras)
     t0 = time.perf_counter()
-    agent = SearchAgent(sim, policy, mcts, deadline=t0 + budget_s)
+    agent = SearchAgent(sim, policy, mcts, deadline=t0 + budget_s, keep_searches=trees is not None)
     if video is not None:
         video.capture(sim)
     try:
@@ -141,6 +161,8 @@ def run_planned_episode(
             pool.close()
     timed_out = planned.stopped == "deadline" or agent.timed_out
     decisions = agent.records
+    if trees is not None:
+        agent.write_trees(trees)
     return EpisodeResult.of(
         sim,
         policy,
