@@ -7,6 +7,7 @@ Episodes are kept short with ``--max-steps`` (a smoke-test override of the proto
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import signal
@@ -257,6 +258,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
 
     assert main(["report", "--db", str(db), "--out", str(out), "--value-data", str(art.collect)]) == 0
     md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
+    summary = json.loads((out / "summary.json").read_text())
     for title in SECTIONS:
         assert f"## {title}" in md and f">{title}</h2>" in page
     for fig in FIGURES:
@@ -270,6 +272,9 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
         fails = [r for r in crs if not r["success"]]
         rlt = sum(r["root_level_timeout"] for r in fails)
         assert f"| **all suites** | **{label}** | **4** | **{len(fails)}** | **{rlt}** |" in md
+        (cell_json,) = [c for c in summary["cells"] if c["condition"] == cond]  # the same numbers as JSON
+        assert (cell_json["episodes"], cell_json["failures"], cell_json["root_level_timeouts"]) == (4, len(fails), rlt)
+        assert len(cell_json["failed_episodes"]) == len(fails) and (cell_json["budget_s"] is None) == (cond == "vla")
     assert "| **average** |" in md and "Wilson" in md
     for task in ("pick up the alphabet soup and place it in the basket", "pick up the cream cheese"):
         assert task in md

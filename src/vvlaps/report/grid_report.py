@@ -14,8 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from vvlaps.errors import ConfigError
-from vvlaps.io import atomic_path
+from vvlaps.io import atomic_path, write_json
 from vvlaps.progress import fmt_duration
+from vvlaps.provenance import provenance
 from vvlaps.report import plots
 from vvlaps.report.aggregate import (
     TIME_PARTS,
@@ -31,6 +32,7 @@ from vvlaps.report.aggregate import (
     wilson,
 )
 from vvlaps.report.markup import Image, Link, Section, Table, to_html, to_markdown
+from vvlaps.report.summary import cell_summaries
 from vvlaps.store import ResultStore, grid_episodes
 
 MAX_VIDEO_ROWS = 300
@@ -355,7 +357,8 @@ def build_report(
     task_suites: list[str] | None = None,
     config_hash: str | None = None,
 ) -> dict[str, Any]:
-    """Write ``report.md``, ``report.html`` and the PNGs into ``out``; returns a summary (paths, counts)."""
+    """Write ``report.md``, ``report.html``, ``summary.json`` (`report.summary`) and the PNGs into ``out``;
+    returns what it wrote (paths, counts)."""
     if not Path(db).is_file():
         raise ConfigError(f"no results store at {db}", "run `vvlaps grid` first")
     out = Path(out)
@@ -403,10 +406,14 @@ def build_report(
         tmp.write_text(to_markdown(title, intro, sections), encoding="utf-8")
     with atomic_path(out / "report.html") as tmp:
         tmp.write_text(to_html(title, intro, sections), encoding="utf-8")
+    revisions = sorted({str(r.get("git_revision")) for r in rows})
+    summary = {"store": str(db), "cells": cell_summaries(rows), "episode_revisions": revisions}
+    write_json(out / "summary.json", summary | {"provenance": provenance()})
     return {
         "episodes": len(rows),
         "markdown": str(out / "report.md"),
         "html": str(out / "report.html"),
+        "summary": str(out / "summary.json"),
         "figures": [str(out / n) for n in ("success_vs_budget.png", "search_depth.png", "time_split.png")],
         "sections": [s.title for s in sections],
     }
