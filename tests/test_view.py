@@ -162,6 +162,7 @@ for (const [id, attrs] of Object.entries(inp.elements)) {
 }
 global.document = { getElementById: id => els[id] || null };
 global.setInterval = () => 0; global.clearInterval = () => {};
+global.window = { location: { hash: "" } };
 new Function(inp.script)();
 const out = { initial: els.panel.getAttribute("data-node") };
 els["tree-svg"].listeners.click[0]({ target: els["node-" + inp.click] });

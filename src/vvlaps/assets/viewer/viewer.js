@@ -88,4 +88,8 @@
   });
   show(0);
   replay();
+  // A link to a node: page.html#node=12 opens with node 12 selected, as a click on it would.
+  var linked = /^#node=(\d+)$/.exec(window.location.hash);
+  var circle = linked && document.getElementById("node-" + linked[1]);
+  if (circle) circle.dispatchEvent(new MouseEvent("click", { bubbles: true }));
 })();
