@@ -49,3 +49,34 @@ def test_cells_follow_the_report_columns_and_count_what_the_rows_say():
     assert v60["root_value_min"] is None  # VLAPS has no value head
     assert math.isclose(plus["root_value_min"], 0.2) and math.isclose(plus["root_value_max"], 0.6)
     assert v20["failures"] == 1 and plus["failed_episodes"] == []
+
+
+def test_the_trees_section_links_every_recorded_episode_and_draws_their_first_roots(tmp_path):
+    """Trees as a grid writes them beside its store (`store.trees_dir`), from real chain-world searches."""
+    from fakes.bandit import ChainPolicy, ChainValue, ChainWorld, chain_library, run_search
+    from vvlaps.report.markup import Link, Table
+    from vvlaps.report.trees import FIGURE, trees_section
+    from vvlaps.search.config import get_preset
+    from vvlaps.search.record import build_record, write_tree
+    from vvlaps.store import trees_dir
+
+    db = tmp_path / "grid.sqlite"
+    rows = []
+    for i, (cond, value_fn) in enumerate([("vlaps", None), ("vvlaps", ChainValue()), ("vlaps", None)]):
+        row = _row(cond, 60.0, i, 0, i != 1) | {"episode_key": f"k{i}", "decisions": 1}
+        rows.append(row)
+        if i < 2:  # the third episode recorded no trees: it is not listed
+            res = run_search(ChainWorld(), ChainPolicy(), chain_library(), get_preset("paper"), value_fn=value_fn)
+            (trees_dir(db) / row["episode_key"]).mkdir(parents=True)
+            write_tree(
+                trees_dir(db) / row["episode_key"] / "decision_000.json.gz", build_record(res, 0, get_preset("paper"))
+            )
+    assert trees_section(rows[:0], db, tmp_path) is None
+    out = tmp_path / "report"
+    out.mkdir()
+    sec = trees_section(rows, db, out)
+    (table,) = [b for b in sec.blocks if isinstance(b, Table)]
+    links = [c for r in table.rows for c in r if isinstance(c, Link)]
+    assert [link.text for link in links] == ["k0", "k1"]
+    assert all((out / link.href).resolve() == (trees_dir(db) / link.text).resolve() for link in links)
+    assert (out / FIGURE).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

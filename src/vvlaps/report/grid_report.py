@@ -33,6 +33,7 @@ from vvlaps.report.aggregate import (
 )
 from vvlaps.report.markup import Image, Link, Section, Table, to_html, to_markdown
 from vvlaps.report.summary import cell_summaries
+from vvlaps.report.trees import trees_section
 from vvlaps.store import ResultStore, grid_episodes
 
 MAX_VIDEO_ROWS = 300
@@ -392,6 +393,7 @@ def build_report(
         search_section(rows),
         value_section(heads, list(value_data or [])),
         video_section(rows, out),
+        *([trees] if (trees := trees_section(rows, db, out)) is not None else []),
         provenance_section(rows, configs),
     ]
     title = "V-VLAPS evaluation report"

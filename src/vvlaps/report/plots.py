@@ -152,3 +152,28 @@ def time_split_plot(rows: list[dict[str, Any]], path: Path) -> None:
         ax.legend(fontsize=8, ncol=6, loc="upper center", bbox_to_anchor=(0.5, -0.35 if len(splits) < 3 else -0.2))
     ax.set_title("Time split of the searches per condition", fontsize=10)
     _save(fig, path)
+
+
+def root_children(first_trees: dict[tuple[str, float | None], list[tuple[dict, bool]]], path: Path) -> None:
+    """Small multiples, one panel per planned condition and budget: every root child of each episode's first
+    search, visits against Q_θ (Q, the rollout mean, without a value head), green for episodes that succeeded.
+    Values that separate show as a spread in y among the children that got visits."""
+    plt = _plt()
+    cols = [c for c in first_trees if first_trees[c]]
+    fig, axes = plt.subplots(1, max(1, len(cols)), figsize=(3.2 * max(1, len(cols)), 3.0), squeeze=False)
+    if not cols:
+        _empty(axes[0][0], "no recorded trees")
+    for ax, col in zip(axes[0], cols, strict=False):
+        valued = any(n.get("value_est") is not None for rec, _ in first_trees[col] for n in rec["nodes"])
+        for rec, success in first_trees[col]:
+            kids = [n for n in rec["nodes"] if n["parent"] == 0]
+            ys = [n["value_est"] if valued else n["q"] for n in kids]
+            pts = [(n["visits"], y) for n, y in zip(kids, ys, strict=True) if y is not None]
+            if pts:
+                x, y = zip(*pts, strict=True)
+                ax.scatter(x, y, s=10, alpha=0.5, color="#1a7f37" if success else "#cf222e", linewidths=0)
+        ax.set_title(f"{column_label(col)} ({len(first_trees[col])} episodes)", fontsize=9)
+        ax.set(xlabel="visits", ylabel=r"$Q_\theta$ (value head)" if valued else "Q (rollout mean)")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Root children at the first decision (green: the episode succeeded)", fontsize=10, y=1.04)
+    _save(fig, path)

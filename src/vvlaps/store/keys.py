@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 from typing import Any, NamedTuple
 
 from vvlaps.conditions import PLANNED
@@ -24,6 +25,13 @@ class GridEpisode(NamedTuple):
     seed: int
     settings_hash: str
     key: str
+
+
+def trees_dir(db: str | Path) -> Path:
+    """Where a grid writes its episodes' search trees (``<db stem>_trees/<episode key>/decision_NNN.json.gz``):
+    beside the store, so a report can link them relatively."""
+    p = Path(db)
+    return p.with_name(p.stem + "_trees")
 
 
 def episode_key(
