@@ -121,6 +121,8 @@ def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
         str(out),
         "--trees",
         str(tmp_path / "trees"),
+        "--tree-images",
+        "2",
     )
     assert proc.returncode == 0, proc.stderr
     rec = json.loads(out.read_text())
@@ -132,6 +134,7 @@ def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
         files = sorted((tmp_path / "trees" / e["condition"]).glob("decision_*.json.gz"))
         assert len(files) == e["decisions"] > 0
         first = load_tree(files[0])
+        assert sorted(first["thumbnails"]) == ["0", "1"][: len(first["nodes"])]
         assert first["decision"] == 0 and first["stats"]["iterations"] == e["decision_stats"][0]["iterations"]
     assert [e["condition"] for e in rec["episodes"]][1:] == ["vlaps", "vvlaps"]
     assert all(r["iterations"] > 0 for r in rec["summary"][1:]) and rec["summary"][0]["iterations"] == 0

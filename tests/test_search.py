@@ -205,3 +205,19 @@ def test_two_workers_and_a_dead_worker(setup, public_library):
         assert res.tree.size >= 20
     finally:
         workers.close()
+
+
+def test_tree_thumbnails_are_renders_of_their_nodes_snapshots(setup, public_library):
+    """`--tree-images`: each thumbnail decodes to exactly the agentview at its node's state (PNG is lossless);
+    a negative control: two nodes whose states differ do not share a thumbnail."""
+    from vvlaps.sim.types import AGENTVIEW, CameraSpec
+    from vvlaps.viewer.thumbnails import decode_png, node_thumbnails
+
+    sim, policy, easy = setup
+    res = _search(sim, policy, public_library, easy, cfg=CFG.replace(iterations=3, terminate_on_success=False))
+    thumbs = node_thumbnails(sim, res.tree, 4)
+    assert sorted(thumbs, key=int) == [str(v) for v in range(min(4, res.tree.size))] and len(thumbs) >= 2
+    for v, url in thumbs.items():
+        sim.restore(res.tree.states[int(v)])
+        np.testing.assert_array_equal(decode_png(url), sim.render(CameraSpec(AGENTVIEW, 64, 64)))
+    assert thumbs["0"] != thumbs["1"], "the root and its first child are different states"

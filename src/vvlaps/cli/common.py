@@ -32,6 +32,13 @@ def add_planning_flags(p: argparse.ArgumentParser) -> None:
         type=output_dir,
         help="write each search's tree here (decision_NNN.json.gz, after the episode); open with `vvlaps view`",
     )
+    p.add_argument(
+        "--tree-images",
+        type=nonneg_int,
+        default=0,
+        metavar="N",
+        help="with --trees: a 64x64 agentview thumbnail of each tree's first N nodes (rendered after the episode)",
+    )
 
 
 def policy_spec(text: str) -> str:

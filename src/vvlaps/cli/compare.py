@@ -64,7 +64,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     for vf in (None, value_fn):
         video = VideoRecorder(args.video) if (args.video and vf is not None) else None
         trees = Path(args.trees) / ("vvlaps" if vf is not None else "vlaps") if args.trees else None
-        results.append(planned_episode(args, sim, policy, library, cfg, vf, video, trees=trees))
+        results.append(
+            planned_episode(args, sim, policy, library, cfg, vf, video, trees=trees, tree_images=args.tree_images)
+        )
         if video is not None:
             video.save()
     rows = [_summary(r) for r in results]

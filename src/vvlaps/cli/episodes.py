@@ -82,6 +82,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             config=config,
             reset_seed=args.reset_seed,
             trees=args.trees,
+            tree_images=args.tree_images,
         )
     if video is not None:
         video.save()

@@ -88,17 +88,22 @@ class SearchAgent:
         """The episode's budget ran out inside a search."""
         return bool(self.budget_cut)
 
-    def write_trees(self, out_dir: str | Path) -> list[Path]:
-        """One ``decision_NNN.json.gz`` per search (`vvlaps.search.record`, `vvlaps view`) in ``out_dir``."""
+    def write_trees(self, out_dir: str | Path, images: int = 0) -> list[Path]:
+        """One ``decision_NNN.json.gz`` per search (`vvlaps.search.record`, `vvlaps view`) in ``out_dir``; with
+        ``images``, agentview thumbnails of each tree's first ``images`` nodes (restores the simulator: call it
+        when the episode is over)."""
         from vvlaps.search.record import build_record, write_tree
+        from vvlaps.viewer.thumbnails import node_thumbnails
 
         out = Path(out_dir)
         out.mkdir(exist_ok=True)
-        valued = self.mcts.value_fn is not None
-        return [
-            write_tree(out / f"decision_{i:03d}.json.gz", build_record(res, i, self.mcts.cfg, with_value=valued))
-            for i, res in enumerate(self.searches or [])
-        ]
+        valued, paths = self.mcts.value_fn is not None, []
+        for i, res in enumerate(self.searches or []):
+            rec = build_record(res, i, self.mcts.cfg, with_value=valued)
+            if images:
+                rec["thumbnails"] = node_thumbnails(self.sim, res.tree, images)
+            paths.append(write_tree(out / f"decision_{i:03d}.json.gz", rec))
+        return paths
 
 
 def executed_subtree(tree: Tree, reached: SimState) -> Tree | None:
@@ -126,6 +131,7 @@ def run_planned_episode(
     condition: str | None = None,
     reset_seed: int | None = None,
     trees: str | Path | None = None,
+    tree_images: int = 0,
 ) -> EpisodeResult:
     """One episode: the wall budget covers every search and every executed step of the episode.
 
@@ -133,7 +139,8 @@ def run_planned_episode(
     contexts costs seconds). When the budget runs out, or a search has nothing to execute (it expanded nothing
     before the deadline), the episode stops (``on_budget_exhausted=stop``) or the VLA acts reactively to the end
     (``vla``). ``reset_seed`` starts from a seeded random reset instead of ``init_state`` (then -1): validation.
-    ``trees``: a directory for one tree record per decision, written after the episode (outside the budget).
+    ``trees``: a directory for one tree record per decision, written after the episode (outside the budget), with
+    agentview thumbnails of each tree's first ``tree_images`` nodes.
     """
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
@@ -162,7 +169,9 @@ def run_planned_episode(
     timed_out = planned.stopped == "deadline" or agent.timed_out
     decisions = agent.records
     if trees is not None:
-        agent.write_trees(trees)
+        final = sim.snapshot()
+        agent.write_trees(trees, tree_images)
+        sim.restore(final)  # the thumbnails restored other states; the episode's end state is what callers read
     return EpisodeResult.of(
         sim,
         policy,

@@ -196,6 +196,9 @@ def check_record(record: Any) -> str | None:
             kids, edge = nodes[p].get("children") or [], node.get("edge")
             if not isinstance(edge, int) or not 0 <= edge < len(kids) or kids[edge] != i:
                 return f"node {i} is not child {edge!r} of its parent {p}"
+    thumbs = record.get("thumbnails", {})
+    if not isinstance(thumbs, dict) or not all(k.isdigit() and int(k) < len(nodes) for k in thumbs):
+        return "its thumbnails are not keyed by node ids"
     path = record.get("executed")
     if not isinstance(path, list) or not path or path[0] != 0:
         return "its executed path does not start at the root"

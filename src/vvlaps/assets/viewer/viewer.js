@@ -40,8 +40,10 @@
     document.getElementById("node-" + id).classList.add("selected");
     panel.setAttribute("data-node", String(id));
     var onPath = record.executed.indexOf(id) >= 0;
+    var thumb = (record.thumbnails || {})[String(id)];
     panel.innerHTML =
-      "<h2>node " + id + (onPath ? " (executed)" : "") + "</h2><table>" +
+      "<h2>node " + id + (onPath ? " (executed)" : "") + "</h2>" +
+      (thumb ? '<img id="panel-thumb" alt="agentview at this node" src="' + thumb + '">' : "") + "<table>" +
       row("N (visits)", n.visits) + row("Q", n.q) + row("Q_θ", n.value_est) + row("ψ (prior)", n.prior) +
       row("U", n.u) + row("Q term", n.q_term) + row("λ_V·Q_θ term", n.value_term) + row("score", n.score) +
       row("depth", n.depth) + row("steps", n.steps) + row("parent", n.parent) + row("candidate", n.edge) +
