@@ -146,7 +146,7 @@ FLAGS = {
     "split-seed",
     "grid": "address backend budgets conditions config db dry-run init-states library limits max-steps name no-live "
     "policy preset progress-every render retries search search-preset search-workers seeds suites tasks threads "
-    "value-head videos workers",
+    "trees value-head videos workers",
     "collect": "episodes-per-state gamma gamma-per-decision init-states noise out policy render suite tasks workers",
 }
 

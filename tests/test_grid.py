@@ -36,9 +36,10 @@ SECTIONS = (
     "Search statistics and time split",
     "Value-head datasets",
     "Episode videos",
+    "Search trees",
     "Provenance",
 )
-FIGURES = ("success_vs_budget.png", "search_depth.png", "time_split.png")
+FIGURES = ("success_vs_budget.png", "search_depth.png", "time_split.png", "root_children.png")
 
 
 @dataclass(frozen=True)
@@ -223,6 +224,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
         "--search-preset",
         "debug",
         "--videos",
+        "--trees",
     )
     res = subprocess.run(_cli(args), capture_output=True, text=True, timeout=400)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -251,6 +253,9 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
         assert Path(r["video"]).is_file()
         if r["condition"] != "vla":  # the budget is the search's, not the env build's (see grid/worker.py)
             assert r["decisions"] >= 1 and r["decision_stats"][0]["time"]["wall"] > 0
+        # One tree record per decision of each planned episode, beside the store (none for the VLA).
+        folder = tmp_path / "grid_trees" / r["episode_key"]
+        assert len(list(folder.glob("decision_*.json.gz"))) == (r["decisions"] if r["condition"] != "vla" else 0)
 
     assert main(["grid-status", "--db", str(db)]) == 0
     status = capsys.readouterr().out
@@ -285,7 +290,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     assert len(links) == 12 and all((out / link).resolve().is_file() for link in links)
     assert (
         page.count('.mp4">') == 12
-        and page.count("<table>") == sum(ln.startswith("|---") for ln in md.splitlines()) == 8
+        and page.count("<table>") == sum(ln.startswith("|---") for ln in md.splitlines()) == 9
     )
     assert cfg["config_hash"] in md and "not the LIBERO protocol" in md  # provenance flags --max-steps
 

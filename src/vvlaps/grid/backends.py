@@ -38,8 +38,8 @@ class LocalBackend:
 
     name = "local"
 
-    def __init__(self, workers: int, retries: int = 2, threads: int = 1, video_dir: str | None = None) -> None:
-        self.workers, self.retries, self.threads, self.video_dir = workers, retries, threads, video_dir
+    def __init__(self, workers: int, retries: int = 2, threads: int = 1, store: str | None = None) -> None:
+        self.workers, self.retries, self.threads, self.store = workers, retries, threads, store
 
     def _pool(self) -> ProcessPoolExecutor:
         return spawn_pool(self.workers, self.threads, pin_torch=True)
@@ -52,7 +52,7 @@ class LocalBackend:
             while queue or pending:
                 while queue and len(pending) < self.workers:
                     job, tries = queue.popleft()
-                    fut = pool.submit(run_job, job, self.video_dir, self.name, self.threads)
+                    fut = pool.submit(run_job, job, self.store, self.name, self.threads)
                     pending[fut] = (job, tries)
                     yield ("started", job, None)
                 done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
@@ -94,7 +94,7 @@ class RayBackend:
 
     ``address=None`` starts a private local Ray instance with ``workers`` CPUs; otherwise it joins the cluster at
     ``address`` (``auto`` for the one this machine belongs to) and keeps up to ``workers`` episodes in flight.
-    Every node needs vvlaps installed (same revision: rows record it) and, for videos, a shared filesystem.
+    Every node needs vvlaps installed (same revision: rows record it) and, for videos and trees, a shared filesystem.
     """
 
     name = "ray"
@@ -104,11 +104,11 @@ class RayBackend:
         workers: int,
         retries: int = 2,
         threads: int = 1,
-        video_dir: str | None = None,
+        store: str | None = None,
         address: str | None = None,
         cpus_per_episode: float = 1.0,
     ) -> None:
-        self.workers, self.retries, self.threads, self.video_dir = workers, retries, threads, video_dir
+        self.workers, self.retries, self.threads, self.store = workers, retries, threads, store
         self.address, self.cpus = address, cpus_per_episode
 
     @staticmethod
@@ -140,7 +140,7 @@ class RayBackend:
             while queue or pending:
                 while queue and len(pending) < self.workers:
                     job = queue.popleft()
-                    pending[task.remote(job, self.video_dir, self.name, self.threads)] = job
+                    pending[task.remote(job, self.store, self.name, self.threads)] = job
                     yield ("started", job, None)
                 ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
                 if not ready:
@@ -160,13 +160,13 @@ class RayBackend:
 
 
 def make_backend(
-    name: str, workers: int, retries: int, threads: int, video_dir: str | None, address: str | None = None
+    name: str, workers: int, retries: int, threads: int, store: str | None, address: str | None = None
 ) -> LocalBackend | RayBackend:
     if name == "local":
         if address:
             raise ConfigError("--address is for --backend ray")
-        return LocalBackend(workers, retries, threads, video_dir)
+        return LocalBackend(workers, retries, threads, store)
     if name == "ray":
         RayBackend.import_ray()  # fail before anything else starts
-        return RayBackend(workers, retries, threads, video_dir, address)
+        return RayBackend(workers, retries, threads, store, address)
     raise ConfigError(f"unknown backend '{name}'", "choose local or ray")

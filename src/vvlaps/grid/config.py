@@ -67,6 +67,8 @@ class GridConfig:
         max_steps: override of the suites' step limit; for smoke tests only (reports flag it).
         search_workers: simulator processes per planned episode (1: in the episode's own process).
         videos: record an mp4 of every episode (beside the database, linked from the report).
+        trees: record every search of the planned episodes, one tree record per decision (beside the database,
+            ``<db stem>_trees/<episode key>/``; open with ``vvlaps view``; the report links them).
         db: the SQLite results store.
         backend: ``local`` (a process pool) or ``ray``.
         address: the Ray cluster address (e.g. ``auto`` or ``ray://host:10001``); unset (None): a local Ray.
@@ -95,6 +97,7 @@ class GridConfig:
     max_steps: int | None = field(default=None, metadata={"range": "positive"})
     search_workers: int = field(default=1, metadata={"range": "positive"})
     videos: bool = False
+    trees: bool = False
     db: str = "results.sqlite"
     backend: str = field(default="local", metadata={"choices": BACKENDS})
     address: str | None = None

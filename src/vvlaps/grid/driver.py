@@ -15,7 +15,7 @@ from typing import Any, TextIO
 
 from vvlaps.grid.config import GridConfig
 from vvlaps.grid.plan import EpisodeJob, expand, resolve, resolved_hash
-from vvlaps.store import ResultStore
+from vvlaps.store import ResultStore, trees_dir, videos_dir
 
 HEARTBEAT_S = 5.0
 
@@ -46,12 +46,6 @@ class GridOutcome:
     wall_s: float
 
 
-def video_dir(db: str | Path) -> Path:
-    """Videos live beside the database, so a report can link them relatively."""
-    p = Path(db)
-    return p.with_name(p.stem + "_videos")
-
-
 def run_grid(
     cfg: GridConfig, stream: TextIO | None = None, every_s: float = 30.0, live: bool | None = None
 ) -> GridOutcome:
@@ -60,7 +54,7 @@ def run_grid(
 
     t0 = time.monotonic()
     backend = make_backend(  # an unknown backend or a missing Ray fails before planning loads a policy
-        cfg.backend, cfg.workers, cfg.retries, cfg.threads, str(video_dir(cfg.db).resolve()), cfg.address
+        cfg.backend, cfg.workers, cfg.retries, cfg.threads, str(Path(cfg.db).resolve()), cfg.address
     )
     plan = GridPlan.build(cfg)
     with ResultStore(cfg.db) as store:
@@ -74,8 +68,10 @@ def run_grid(
         if not todo:
             view.note(f"[grid {cfg.name}] all {len(plan.jobs)} episodes are already in {cfg.db}: nothing to run")
             return outcome
-        if cfg.videos:
-            video_dir(cfg.db).mkdir(parents=True, exist_ok=True)
+        if cfg.videos:  # beside the store, so a report can link them relatively
+            videos_dir(cfg.db).mkdir(parents=True, exist_ok=True)
+        if cfg.trees:
+            trees_dir(cfg.db).mkdir(parents=True, exist_ok=True)
         store.mark_lost()  # a SIGKILLed driver never marked its run
         run_id = store.start_run(plan.config_hash, backend.name, cfg.workers, len(plan.jobs), len(todo))
         in_flight: set[str] = set()

@@ -47,6 +47,7 @@ class RunSpec:
     search_workers: int
     videos: bool
     config_hash: str
+    trees: bool = False  # after config_hash: a default, for configs stored before trees could be recorded
 
     def value_head(self, suite: str) -> str:
         return dict(self.value_heads)[suite]
@@ -231,6 +232,7 @@ def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
         value_heads=tuple(sorted((s, v["path"]) for s, v in resolved["value_heads"].items())),
         search_workers=g["search_workers"],
         videos=bool(g["videos"]),
+        trees=bool(g.get("trees", False)),
         config_hash=resolved_hash(resolved),
     )
     return [EpisodeJob(*e, spec) for e in grid_episodes(resolved)]

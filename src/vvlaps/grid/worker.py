@@ -10,10 +10,9 @@ from __future__ import annotations
 import json
 import socket
 import time
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from vvlaps.grid.plan import EpisodeJob, RunSpec
+from vvlaps.grid.plan import EpisodeJob
 from vvlaps.runtime.workers import (
     has_worker_simulator,
     pin_torch_threads,
@@ -27,14 +26,14 @@ if TYPE_CHECKING:
     from vvlaps.eval.runner import EpisodeResult
 
 
-def video_path(spec: RunSpec, video_dir: str | None, key: str) -> Path | None:
-    return Path(video_dir) / f"{key}.mp4" if spec.videos and video_dir else None
+def run_job(job: EpisodeJob, store: str | None = None, backend: str = "local", threads: int = 1) -> dict[str, Any]:
+    """Run ``job`` and return its row for `ResultStore.add_episode` (everything but ``written_at``).
 
-
-def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local", threads: int = 1) -> dict[str, Any]:
-    """Run ``job`` and return its row for `ResultStore.add_episode` (everything but ``written_at``)."""
+    ``store``: the results store's path; videos and trees go beside it (`vvlaps.store.videos_dir` / `trees_dir`).
+    """
     from vvlaps.eval.runner import run_episode
     from vvlaps.eval.video import VideoRecorder
+    from vvlaps.store import trees_dir, videos_dir
 
     pin_torch_threads(threads)
     started = time.time()
@@ -50,7 +49,8 @@ def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local
         # budget clock only after its own reset, pool warm-up and first observation: budgets never include it.)
         sim.reset(job.init_state)
         sim.observe(policy.cameras, privileged=getattr(policy, "privileged", False))
-    vpath = video_path(spec, video_dir, job.key)
+    vpath = videos_dir(store) / f"{job.key}.mp4" if spec.videos and store else None
+    trees = trees_dir(store) / job.key if spec.trees and store else None
     video = VideoRecorder(vpath) if vpath is not None else None
     if job.condition == "vla":
         res = run_episode(sim, policy, job.init_state, seed=job.seed, video=video)
@@ -73,6 +73,7 @@ def run_job(job: EpisodeJob, video_dir: str | None = None, backend: str = "local
             seed=job.seed,
             video=video,
             condition=job.condition,
+            trees=trees,
         )
     if video is not None:
         video.save()

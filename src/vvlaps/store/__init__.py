@@ -5,7 +5,7 @@
 - `keys`: an episode's key, the episodes a stored, resolved grid config stands for, and where its trees go.
 """
 
-from vvlaps.store.keys import GridEpisode, episode_key, grid_episodes, trees_dir
+from vvlaps.store.keys import GridEpisode, episode_key, grid_episodes, trees_dir, videos_dir
 from vvlaps.store.results import ResultStore, decode_actions, encode_actions
 
 __all__ = [
@@ -16,4 +16,5 @@ __all__ = [
     "episode_key",
     "grid_episodes",
     "trees_dir",
+    "videos_dir",
 ]

@@ -27,6 +27,12 @@ class GridEpisode(NamedTuple):
     key: str
 
 
+def videos_dir(db: str | Path) -> Path:
+    """Where a grid writes its episodes' videos (``<db stem>_videos/<episode key>.mp4``), beside the store."""
+    p = Path(db)
+    return p.with_name(p.stem + "_videos")
+
+
 def trees_dir(db: str | Path) -> Path:
     """Where a grid writes its episodes' search trees (``<db stem>_trees/<episode key>/decision_NNN.json.gz``):
     beside the store, so a report can link them relatively."""
