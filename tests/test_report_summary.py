@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from vvlaps.report.aggregate import wilson
 from vvlaps.report.summary import cell_summaries
 
@@ -51,6 +53,7 @@ def test_cells_follow_the_report_columns_and_count_what_the_rows_say():
     assert v20["failures"] == 1 and plus["failed_episodes"] == []
 
 
+@pytest.mark.slow  # matplotlib and three searches: seconds, out of the edit-test loop
 def test_the_trees_section_links_every_recorded_episode_and_draws_their_first_roots(tmp_path):
     """Trees as a grid writes them beside its store (`store.trees_dir`), from real chain-world searches."""
     from fakes.bandit import ChainPolicy, ChainValue, ChainWorld, chain_library, run_search
