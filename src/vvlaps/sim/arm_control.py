@@ -56,9 +56,9 @@ class ArmControl:
         self.m, self.d = m, d = sim.model._model, sim.data._data
         # Views into MjData's buffers, bound once (MjData keeps them for its lifetime; `stepping.arm_control`
         # rebuilds this object when the env gets a new MjData or controller).
-        self.site_xpos, self.site_xmat = d.site_xpos[self.sid_of(sim, c)], d.site_xmat[self.sid_of(sim, c)]
+        self.sid, self.nv = sim.model.site_name2id(c.eef_name), m.nv
+        self.site_xpos, self.site_xmat = d.site_xpos[self.sid], d.site_xmat[self.sid]
         self.qpos, self.qvel, self.qfrc_bias, self.ctrl = d.qpos, d.qvel, d.qfrc_bias, d.ctrl
-        self.sid, self.nv = self.sid_of(sim, c), m.nv
         self.qpos_index, self.qvel_index = _as_index(c.qpos_index), _as_index(c.qvel_index)
         self.dof_list = np.asarray(c.qvel_index, dtype=np.intp)  # an index array gathers as the list does
         self.kp_pos, self.kp_ori = np.array(c.kp[0:3]), np.array(c.kp[3:6])
@@ -74,10 +74,6 @@ class ArmControl:
         self.jacp, self.jacr = np.zeros((3, self.nv)), np.zeros((3, self.nv))  # mj_jac zeroes them each call
         self.full_m = np.zeros((self.nv, self.nv))
         self.opspace_matrices, self.orientation_error, self.nullspace_torques = _robosuite_math()
-
-    @staticmethod
-    def sid_of(sim, c) -> int:
-        return sim.model.site_name2id(c.eef_name)
 
     def substep(self, action: np.ndarray) -> None:
         """``env._pre_action(action, policy_step=False)``: write the arm torques and gripper command to ctrl."""
