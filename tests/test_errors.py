@@ -217,7 +217,6 @@ WRITERS = {
     "grid --db": ["grid", "--preset", "smoke", "--db", "{P}"],
     "report --out": ["report", "--db", "{IN}", "--out", "{P}"],
 }
-DIR_OUTPUTS = {"train-policy", "train-value", "value-report", "report --out", "run --trees", "compare --trees"}
 
 
 @pytest.mark.parametrize("command", list(WRITERS))
