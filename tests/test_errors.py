@@ -145,6 +145,8 @@ BAD_VALUES = [
     (["grid", "--preset", "smoke", "--budgets", "nan"], ["budgets", "'nan'"]),
     (["grid", "--preset", "smoke", "--seeds", "-1"], ["seeds must be >= 0"]),
     (["grid", "--preset", "smoke", "--value-head", "libero_object=h,x"], ["bad --value-head"]),
+    (["grid", "--preset", "smoke", "--tree-images", "-1"], ["--tree-images"]),
+    (["grid", "--preset", "smoke", "--tree-images", "2"], ["tree_images needs trees", "--trees"]),
     (["grid-status", "--db", "x.sqlite", "--errors", "-1"], ["--errors"]),
 ]
 

@@ -24,6 +24,7 @@ import pytest
 
 from conftest import make_tiny_policy
 from vvlaps.cli import build_parser, main
+from vvlaps.search.record import load_tree
 
 # The grid's own tests: its runs build envs in worker processes; the config-only one shares their artifacts.
 pytestmark = pytest.mark.sim
@@ -225,6 +226,8 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
         "debug",
         "--videos",
         "--trees",
+        "--tree-images",
+        "2",
     )
     res = subprocess.run(_cli(args), capture_output=True, text=True, timeout=400)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -255,7 +258,11 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
             assert r["decisions"] >= 1 and r["decision_stats"][0]["time"]["wall"] > 0
         # One tree record per decision of each planned episode, beside the store (none for the VLA).
         folder = tmp_path / "grid_trees" / r["episode_key"]
-        assert len(list(folder.glob("decision_*.json.gz"))) == (r["decisions"] if r["condition"] != "vla" else 0)
+        files = sorted(folder.glob("decision_*.json.gz"))
+        assert len(files) == (r["decisions"] if r["condition"] != "vla" else 0)
+        for tree in files[:1]:  # --tree-images 2: the root and its first child, and that child's chunk path
+            rec = load_tree(tree)
+            assert sorted(rec["thumbnails"]) == ["0", "1"] and list(rec["ee_paths"]) == ["1"] and rec["frame"]
 
     assert main(["grid-status", "--db", str(db)]) == 0
     status = capsys.readouterr().out

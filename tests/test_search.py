@@ -157,6 +157,7 @@ def test_budget_is_respected_inside_rollouts(setup, public_library):
     late = [t for t, _ in pool.submitted if t >= deadline]
     assert len(pool.submitted) > len(late) and len(late) <= 2 * pool.size, f"{len(late)} chunks after the deadline"
     assert res.stats.abandoned >= 1, "the rollout in flight was cut"
+    assert {f["why"] for f in res.stats.in_flight} == {"deadline"} and len(res.stats.in_flight) == res.stats.abandoned
 
 
 def test_value_term_and_nan_guard(setup, public_library):
@@ -221,3 +222,34 @@ def test_tree_thumbnails_are_renders_of_their_nodes_snapshots(setup, public_libr
         sim.restore(res.tree.states[int(v)])
         np.testing.assert_array_equal(decode_png(url), sim.render(CameraSpec(AGENTVIEW, 64, 64)))
     assert thumbs["0"] != thumbs["1"], "the root and its first child are different states"
+
+
+def test_chunk_ee_paths_replay_each_node_from_its_parent(setup, public_library):
+    """`--tree-images` paths: the parent's end-effector position, then one per executed step, ending at the
+    node's own position; the replay from the parent's snapshot reaches exactly the node's state."""
+    from vvlaps.sim.types import AGENTVIEW, CameraSpec
+    from vvlaps.viewer.ee_path import chunk_ee_paths
+    from vvlaps.viewer.thumbnails import decision_frame, decode_png
+
+    sim, policy, easy = setup
+    res = _search(sim, policy, public_library, easy, cfg=CFG.replace(iterations=3, terminate_on_success=False))
+    tree = res.tree
+    paths = chunk_ee_paths(sim, tree, 4)
+    assert sorted(paths, key=int) == [str(v) for v in range(1, min(4, tree.size))] and paths
+    for key, points in paths.items():
+        v = int(key)
+        p = int(tree.parent[v])
+        chunk = tree.cand[p, tree.edge[v]][: tree.steps[v] - tree.steps[p]]
+        sim.restore(tree.states[p])
+        for action in chunk:
+            sim.step_chunk(action[None])
+        assert sim.snapshot().digest() == tree.states[v].digest(), "step by step reaches the node's state"
+        assert len(points) == len(chunk) + 1
+        for state, point in ((tree.states[p], points[0]), (tree.states[v], points[-1])):
+            sim.restore(state)
+            np.testing.assert_allclose(point, sim.observe(()).ee_pos, atol=5e-5)
+        assert np.linalg.norm(np.subtract(points[-1], points[0])) > 1e-4, "a chunk moves the gripper"
+    frame = decode_png(decision_frame(sim, tree))
+    sim.restore(tree.states[0])
+    assert frame.shape == (96, 96, 3)
+    np.testing.assert_array_equal(frame, sim.render(CameraSpec(AGENTVIEW, 96, 96)))

@@ -6,6 +6,7 @@ and the value head are fakes. Their worlds are small enough to compute by hand.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -192,6 +193,22 @@ def test_a_dead_worker_is_restarted_and_its_iteration_abandoned():
     assert pool.restarts == res.stats.worker_restarts == 2 and res.stats.abandoned == 2
     assert res.stats.iterations + res.stats.abandoned == 50 and pool.idle
     assert_consistent(res.tree, res.stats.iterations)
+    # The dropped iterations are recorded (the viewer marks them): root-down paths of the tree, and why.
+    assert [f["why"] for f in res.stats.in_flight] == ["worker_died", "worker_died"]
+    for f in res.stats.in_flight:
+        path = f["path"]
+        assert path[0] == 0 and all(res.tree.parent[b] == a for a, b in itertools.pairwise(path))
+        assert f["kind"] in ("expand", "evaluate") and (f["candidate"] >= 0) == (f["kind"] == "expand")
+
+
+def test_an_iteration_in_flight_at_a_success_is_recorded_as_stopped():
+    world = ChainWorld()
+    res = run_search(world, ChainPolicy(), chain_library(), PAPER, ChainPool(world, 2), seed=1)
+    assert res.solved and res.stats.abandoned == 1
+    (flight,) = res.stats.in_flight
+    assert flight["why"] == "stopped" and flight["kind"] == "expand"
+    v, k = flight["path"][-1], flight["candidate"]
+    assert res.tree.children[v, k] < 0, "the candidate it was simulating stayed unexpanded (abandon undid it)"
 
 
 def test_a_passed_deadline_stops_before_the_first_iteration():

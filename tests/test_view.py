@@ -11,14 +11,16 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
-from fakes.bandit import ChainPolicy, ChainValue, ChainWorld, chain_library, run_search
+from fakes.bandit import ChainPolicy, ChainPool, ChainValue, ChainWorld, chain_library, run_search
 from vvlaps.cli import main
 from vvlaps.search.config import get_preset
 from vvlaps.search.record import build_record, write_tree
 from vvlaps.viewer.layout import tidy_layout
-from vvlaps.viewer.page import render_page
+from vvlaps.viewer.page import initial_zoom, render_page
+from vvlaps.viewer.thumbnails import encode_png
 
 CFG = get_preset("paper").replace(expansion="all")
 
@@ -91,6 +93,45 @@ def test_a_folder_gets_an_index_with_every_decision(tmp_path, records, capsys):
     out.mkdir()
     assert main(["view", str(trees), "--out", str(out / "all.html")]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["a_last.html", "all.html", "b.html", "d10.html"]
+
+
+def test_in_flight_iterations_are_marked_and_small_trees_zoomed_in():
+    world = ChainWorld()
+    res = run_search(world, ChainPolicy(), chain_library(), get_preset("paper"), ChainPool(world, 2), seed=1)
+    rec = build_record(res, 0, get_preset("paper"))
+    (flight,) = rec["stats"]["in_flight"]  # the second worker's iteration when the first found the success
+    page = render_page(rec)
+    for v in flight["path"]:
+        assert re.search(rf'<circle id="node-{v}" class="[^"]*inflight', page), v
+    assert f'id="pending-{flight["path"][-1]}-{flight["candidate"]}"' in page
+    others = set(range(len(rec["nodes"]))) - set(flight["path"])
+    assert not any(re.search(rf'<circle id="node-{v}" class="[^"]*inflight', page) for v in others)
+    svg = re.search(r'<svg id="tree-svg"[^>]*>', page).group(0)
+    attr = {a: float(re.search(rf' {a}="([\d.]+)"', svg).group(1)) for a in ("width", "data-width", "data-height")}
+    width, data_width, zoom = attr["width"], attr["data-width"], float(re.search(r'data-zoom="([\d.]+)"', svg).group(1))
+    assert zoom == initial_zoom(data_width, attr["data-height"])
+    assert abs(width - data_width * zoom) <= 1
+    assert initial_zoom(80, 60) == 3.0 and initial_zoom(2000, 900) == 1.0, "small trees up to 3x, big ones as drawn"
+
+
+def test_the_index_shows_each_decisions_frame_and_refuses_other_images(tmp_path, records, capsys):
+    trees = tmp_path / "trees"
+    trees.mkdir()
+    frame = encode_png(np.full((8, 8, 3), 200, np.uint8))
+    write_tree(trees / "a.json.gz", {**records[0], "frame": frame})
+    write_tree(trees / "b.json.gz", records[1])  # recorded without a simulator: no frame
+    assert main(["view", str(trees)]) == 0
+    index = (trees / "index.html").read_text()
+    assert f'<img id="frame-0" alt="agentview at decision 0" src="{frame}">' in index and 'id="frame-1"' not in index
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    write_tree(bad / "x.json.gz", {**records[0], "frame": 'x" onerror="alert(1)'})
+    write_tree(bad / "y.json.gz", {**records[1], "thumbnails": {"0": "javascript:alert(1)"}})
+    for name in ("x", "y"):
+        capsys.readouterr()
+        assert main(["view", str(bad / f"{name}.json.gz")]) == 2
+        assert "is not a PNG data URL" in one_error_line(capsys)
+    assert not list(bad.glob("*.html"))
 
 
 def one_error_line(capsys) -> str:
@@ -180,13 +221,14 @@ console.log(JSON.stringify(out));
 @pytest.mark.skipif(shutil.which("node") is None, reason="needs node to run the page's script")
 def test_the_page_script_fills_the_panel_and_replays_growth(tmp_path, records):
     rec = records[0]
+    click = rec["executed"][-1]
+    rec = {**rec, "ee_paths": {str(click): [[0.1, 0.0, 1.0], [0.11, 0.0, 1.0], [0.12, 0.01, 0.99]]}}
     page = render_page(rec)
     elements = {}
     for tag in re.finditer(r"<(\w+)\s([^>]*\bid=\"([\w-]+)\"[^>]*)>", page):
         elements[tag.group(3)] = dict(re.findall(r'([\w-]+)="([^"]*)"', tag.group(2)))
     script = re.findall(r"<script>(.*?)</script>", page, re.S)[-1]
     data = re.search(r'id="tree-data">(.*?)</script>', page, re.S).group(1)
-    click = rec["executed"][-1]
     inp = tmp_path / "in.json"
     inp.write_text(json.dumps({"elements": elements, "script": script, "data": data, "click": click}))
     (tmp_path / "dom.js").write_text(DOM)
@@ -198,6 +240,7 @@ def test_the_page_script_fills_the_panel_and_replays_growth(tmp_path, records):
     n = rec["nodes"][click]
     assert f"{n['prior']:.4f}" in out["html"] and 'id="panel-chunk"' in out["html"]
     assert out["html"].count("<tr><th>") >= 4 + 17, "the chunk's 4 rows and the node's fields"
+    assert 'id="panel-ee"' in out["html"] and "Δ = (20.0, 10.0, -10.0) mm over 2 steps" in out["html"]
     at_start = sum(1 for m in rec["nodes"] if m["created"] <= 0)
     assert int(out["visible0"]) == at_start and out["hidden0"] == len(rec["nodes"]) - at_start
     assert int(out["visibleAll"]) == len(rec["nodes"])

@@ -90,18 +90,22 @@ class SearchAgent:
 
     def write_trees(self, out_dir: str | Path, images: int = 0) -> list[Path]:
         """One ``decision_NNN.json.gz`` per search (`vvlaps.search.record`, `vvlaps view`) in ``out_dir``; with
-        ``images``, agentview thumbnails of each tree's first ``images`` nodes (restores the simulator: call it
-        when the episode is over)."""
+        ``images``, agentview thumbnails and chunk end-effector paths of each tree's first ``images`` nodes. Every
+        record has the root's agentview (``frame``) for the index page. Restores the simulator: call it when the
+        episode is over."""
         from vvlaps.search.record import build_record, write_tree
-        from vvlaps.viewer.thumbnails import node_thumbnails
+        from vvlaps.viewer.ee_path import chunk_ee_paths
+        from vvlaps.viewer.thumbnails import decision_frame, node_thumbnails
 
         out = Path(out_dir)
         out.mkdir(exist_ok=True)
         valued, paths = self.mcts.value_fn is not None, []
         for i, res in enumerate(self.searches or []):
             rec = build_record(res, i, self.mcts.cfg, with_value=valued)
+            rec["frame"] = decision_frame(self.sim, res.tree)
             if images:
                 rec["thumbnails"] = node_thumbnails(self.sim, res.tree, images)
+                rec["ee_paths"] = chunk_ee_paths(self.sim, res.tree, images)
             paths.append(write_tree(out / f"decision_{i:03d}.json.gz", rec))
         return paths
 
@@ -140,7 +144,7 @@ def run_planned_episode(
     before the deadline), the episode stops (``on_budget_exhausted=stop``) or the VLA acts reactively to the end
     (``vla``). ``reset_seed`` starts from a seeded random reset instead of ``init_state`` (then -1): validation.
     ``trees``: a directory for one tree record per decision, written after the episode (outside the budget), with
-    agentview thumbnails of each tree's first ``tree_images`` nodes.
+    agentview thumbnails and chunk end-effector paths of each tree's first ``tree_images`` nodes.
     """
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)

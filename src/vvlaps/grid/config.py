@@ -69,6 +69,8 @@ class GridConfig:
         videos: record an mp4 of every episode (beside the database, linked from the report).
         trees: record every search of the planned episodes, one tree record per decision (beside the database,
             ``<db stem>_trees/<episode key>/``; open with ``vvlaps view``; the report links them).
+        tree_images: with ``trees``, an agentview thumbnail and the chunk's end-effector path for each tree's
+            first N nodes (rendered after the episode: they cost its budget nothing).
         db: the SQLite results store.
         backend: ``local`` (a process pool) or ``ray``.
         address: the Ray cluster address (e.g. ``auto`` or ``ray://host:10001``); unset (None): a local Ray.
@@ -98,6 +100,7 @@ class GridConfig:
     search_workers: int = field(default=1, metadata={"range": "positive"})
     videos: bool = False
     trees: bool = False
+    tree_images: int = field(default=0, metadata={"range": "nonneg"})
     db: str = "results.sqlite"
     backend: str = field(default="local", metadata={"choices": BACKENDS})
     address: str | None = None
@@ -131,6 +134,7 @@ class GridConfig:
         for s in (*self.suites, *self.suite_tasks):
             need(s in SUITES, f"unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
         need(len(set(self.suites)) == len(self.suites), "a suite is listed twice")
+        need(self.tree_images == 0 or self.trees, "tree_images needs trees", "add --trees (trees: true)")
         if PLANNED & set(self.conditions):
             need(bool(self.budgets), "planned conditions need at least one budget", "e.g. budgets: [600, 1800]")
         need(all(b > 0 for b in self.budgets), "budgets must be positive seconds")

@@ -48,6 +48,7 @@ class RunSpec:
     videos: bool
     config_hash: str
     trees: bool = False  # after config_hash: a default, for configs stored before trees could be recorded
+    tree_images: int = 0
 
     def value_head(self, suite: str) -> str:
         return dict(self.value_heads)[suite]
@@ -233,6 +234,7 @@ def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
         search_workers=g["search_workers"],
         videos=bool(g["videos"]),
         trees=bool(g.get("trees", False)),
+        tree_images=int(g.get("tree_images", 0)),
         config_hash=resolved_hash(resolved),
     )
     return [EpisodeJob(*e, spec) for e in grid_episodes(resolved)]

@@ -74,6 +74,7 @@ def run_job(job: EpisodeJob, store: str | None = None, backend: str = "local", t
             video=video,
             condition=job.condition,
             trees=trees,
+            tree_images=spec.tree_images,
         )
     if video is not None:
         video.save()

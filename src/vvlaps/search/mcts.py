@@ -313,9 +313,11 @@ class _Run:
             self.solution = out.solution
             self.stats.solved_at_iteration = self.stats.iterations
 
-    def abandon(self, slot: int) -> None:
+    def abandon(self, slot: int, why: str) -> None:
         flight = self.flights.pop(slot)
         tree, sel = self.tree, flight.sel
+        k = sel.k if sel.kind == "expand" else -1
+        self.stats.in_flight.append({"path": list(sel.path), "kind": sel.kind, "candidate": k, "why": why})
         remove_virtual_loss(tree, sel.path, self.cfg.virtual_loss)
         if sel.kind == "expand" and tree.children[sel.v, sel.k] == PENDING:
             tree.children[sel.v, sel.k] = UNEXPANDED

@@ -13,6 +13,7 @@ import itertools
 import json
 import math
 import os
+import re
 import zlib
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from vvlaps.search.stats import SearchResult
 from vvlaps.search.tree import Tree
 
 FORMAT = "vvlaps-tree/1"
+_PNG_URL = re.compile(r"data:image/png;base64,[A-Za-z0-9+/]*={0,2}")
 _FIX = "pass a tree file written by vvlaps.search.record.write_tree (.json or .json.gz)"
 
 
@@ -196,13 +198,29 @@ def check_record(record: Any) -> str | None:
             kids, edge = nodes[p].get("children") or [], node.get("edge")
             if not isinstance(edge, int) or not 0 <= edge < len(kids) or kids[edge] != i:
                 return f"node {i} is not child {edge!r} of its parent {p}"
-    thumbs = record.get("thumbnails", {})
-    if not isinstance(thumbs, dict) or not all(k.isdigit() and int(k) < len(nodes) for k in thumbs):
-        return "its thumbnails are not keyed by node ids"
-    path = record.get("executed")
+    for key in ("thumbnails", "ee_paths"):
+        per_node = record.get(key, {})
+        if not isinstance(per_node, dict) or not all(k.isdigit() and int(k) < len(nodes) for k in per_node):
+            return f"its {key} are not keyed by node ids"
+    # The page puts images into src attributes: only PNG data URLs, so a record cannot inject markup.
+    images = [*record.get("thumbnails", {}).values(), *([record["frame"]] if record.get("frame") else [])]
+    if not all(isinstance(x, str) and _PNG_URL.fullmatch(x) for x in images):
+        return "an image of it is not a PNG data URL"
+    problem = _path_problem(nodes, record.get("executed"))
+    if problem:
+        return f"its executed path {problem}"
+    for flight in (record.get("stats") or {}).get("in_flight", []):
+        problem = _path_problem(nodes, flight.get("path") if isinstance(flight, dict) else None)
+        if problem:
+            return f"an in-flight path {problem}"
+    return None
+
+
+def _path_problem(nodes: list[dict[str, Any]], path: Any) -> str | None:
+    """What is wrong with ``path`` as node ids from the root down the tree (None when nothing is)."""
     if not isinstance(path, list) or not path or path[0] != 0:
-        return "its executed path does not start at the root"
+        return "does not start at the root"
     for a, b in itertools.pairwise(path):
         if not isinstance(b, int) or not 0 < b < len(nodes) or nodes[b]["parent"] != a:
-            return f"its executed path steps from {a} to {b}, which is not a child of {a}"
+            return f"steps from {a} to {b}, which is not a child of {a}"
     return None

@@ -27,8 +27,9 @@ class Iterations(Protocol):
     def finish(self, slot: int, result: Any) -> None:
         """The iteration of ``slot`` returned ``result``."""
 
-    def abandon(self, slot: int) -> None:
-        """The iteration of ``slot`` will never finish (out of time, solved elsewhere, or its worker died)."""
+    def abandon(self, slot: int, why: str) -> None:
+        """The iteration of ``slot`` will never finish: ``why`` is ``deadline`` (out of time), ``stopped`` (solved
+        elsewhere) or ``worker_died``."""
 
     def answer_policy(self, items: list) -> list:
         """Policy entries for (state, observation) items, in one batched call."""
@@ -102,7 +103,7 @@ class Scheduler:
                     if not isinstance(rep, WorkerDied):
                         raise rep
                     del running[slot]
-                    its.abandon(slot)
+                    its.abandon(slot, "worker_died")
                     self.pool.restart(slot)
                     report.worker_restarts += 1
                     continue
@@ -110,9 +111,10 @@ class Scheduler:
             if policy_queue and not replies:
                 self._answer_policy(its, running, policy_queue, advance)
         outstanding = {slot for slot, r in running.items() if isinstance(r.waiting, SimCall)}
+        why = "deadline" if report.timed_out else "stopped"
         for slot in list(running):  # out of time (or solved): drop what is in flight
             del running[slot]
-            its.abandon(slot)
+            its.abandon(slot, why)
         self._drain(outstanding)
         return report
 

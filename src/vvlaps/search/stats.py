@@ -33,6 +33,9 @@ class SearchStats:
     rollout_cutoffs: int = 0  # rollouts stopped by the value cut-off
     pruned: int = 0  # children cut at expansion (prune_top_k)
     reused_nodes: int = 0  # nodes carried over from the last search (reuse_tree)
+    # Iterations dropped before they backed up: {path (root ... the node worked on), kind (expand, expand_all,
+    # evaluate), candidate (expand: k, else -1), why (deadline, stopped: a success ended the search, worker_died)}.
+    in_flight: list[dict[str, Any]] = field(default_factory=list)
     root_psi_vla: float | None = None  # ψ of the VLA's own chunk at the root (None when it is not a candidate)
     timed_out: bool = False
     solved: bool = False

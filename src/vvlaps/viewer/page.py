@@ -16,6 +16,10 @@ from vvlaps.viewer.layout import colour, radius, tidy_layout
 
 _ASSETS = Path(__file__).resolve().parent.parent / "assets" / "viewer"
 SLOT, ROW, MARGIN = 16.0, 56.0, 24.0  # px per layout slot, per depth, around the tree
+INDEX_COLUMNS = (
+    "decision", "scene (agentview)", "solved", "nodes", "iterations", "max depth", "path", "root Q_θ spread", "wall (s)"
+)  # fmt: skip
+TARGET_W, TARGET_H = 640.0, 360.0  # px a small tree is zoomed up to (at most 3x)
 
 
 def _fmt(x: Any, digits: int = 4) -> str:
@@ -33,20 +37,50 @@ def node_value(node: dict[str, Any]) -> float | None:
     return node["value_est"] if node.get("value_est") is not None else node.get("q")
 
 
+def in_flight_marks(record: dict[str, Any]) -> tuple[set[int], list[tuple[int, int, str]]]:
+    """The nodes on the paths of iterations that never backed up (`SearchStats.in_flight`), and the unexpanded
+    candidates they were simulating: (parent, candidate, why)."""
+    on_path: set[int] = set()
+    pending: list[tuple[int, int, str]] = []
+    for flight in (record.get("stats") or {}).get("in_flight", []):
+        on_path.update(flight["path"])
+        if flight.get("candidate", -1) >= 0:
+            pending.append((flight["path"][-1], flight["candidate"], flight.get("why", "")))
+    return on_path, pending
+
+
+def initial_zoom(width: float, height: float) -> float:
+    """Small trees are drawn larger, so that a 4-node tree does not sit in a corner of the canvas."""
+    return round(min(3.0, max(1.0, min(TARGET_W / width, TARGET_H / height))), 1)
+
+
 def render_svg(record: dict[str, Any]) -> str:
     nodes = record["nodes"]
     xs = tidy_layout(nodes)
     executed = set(record["executed"])
+    flying, pending = in_flight_marks(record)
     max_visits = max((n["visits"] for n in nodes[1:]), default=0.0)
     pos = [(MARGIN + x * SLOT, MARGIN + n["depth"] * ROW) for x, n in zip(xs, nodes, strict=True)]
     width = 2 * MARGIN + max(xs) * SLOT
-    height = 2 * MARGIN + max(n["depth"] for n in nodes) * ROW
+    height = 2 * MARGIN + (max(n["depth"] for n in nodes) + (1 if pending else 0)) * ROW
     edges, circles, stars = [], [], []
+    for parent, k, why in pending:  # a dashed stub toward the candidate an unfinished iteration was simulating
+        px, py = pos[parent]
+        edges.append(
+            f'<line id="pending-{parent}-{k}" class="edge inflight pending" x1="{px:.1f}" y1="{py:.1f}" '
+            f'x2="{px + (k - 4.5) * 2.0:.1f}" y2="{py + ROW * 0.6:.1f}"><title>candidate {k} of node {parent} was '
+            f"being simulated when the iteration was dropped ({html.escape(why)})</title></line>"
+        )
     for n, (x, y) in zip(nodes, pos, strict=True):
         v = n["id"]
         if n["parent"] >= 0:
             px, py = pos[n["parent"]]
-            cls = "edge" + (" executed" if v in executed else "") + (" pruned" if n.get("pruned") else "")
+            cls = (
+                "edge"
+                + (" executed" if v in executed else "")
+                + (" pruned" if n.get("pruned") else "")
+                + (" inflight" if v in flying else "")
+            )
             edges.append(
                 f'<line id="edge-{v}" class="{cls}" data-t="{n["created"]}" '
                 f'x1="{px:.1f}" y1="{py:.1f}" x2="{x:.1f}" y2="{y:.1f}"/>'
@@ -60,6 +94,7 @@ def render_svg(record: dict[str, Any]) -> str:
                 ("success", n["success"]),
                 ("terminal", n["terminal"]),
                 ("pruned", n.get("pruned", False)),
+                ("inflight", v in flying),
             )
             if on
         )
@@ -69,10 +104,12 @@ def render_svg(record: dict[str, Any]) -> str:
             f'fill="{colour(node_value(n))}"><title>{html.escape(tip)}</title></circle>'
         )
         if n["success"]:
-            stars.append(f'<text id="star-{v}" class="star" x="{x + r + 1:.1f}" y="{y + 4:.1f}">★</text>')
+            stars.append(f'<text id="star-{v}" class="star" x="{x + r + 1:.1f}" y="{y + 6:.1f}">★</text>')
+    zoom = initial_zoom(width, height)
     return (
-        f'<svg id="tree-svg" xmlns="http://www.w3.org/2000/svg" width="{width:.0f}" height="{height:.0f}" '
-        f'data-width="{width:.0f}" data-height="{height:.0f}" viewBox="0 0 {width:.0f} {height:.0f}">'
+        f'<svg id="tree-svg" xmlns="http://www.w3.org/2000/svg" width="{width * zoom:.0f}" '
+        f'height="{height * zoom:.0f}" data-width="{width:.0f}" data-height="{height:.0f}" data-zoom="{zoom:g}" '
+        f'viewBox="0 0 {width:.0f} {height:.0f}">'
         f"<g id='edges'>{''.join(edges)}</g><g id='nodes'>{''.join(circles)}</g><g>{''.join(stars)}</g></svg>"
     )
 
@@ -133,7 +170,8 @@ def render_page(record: dict[str, Any], title: str | None = None) -> str:
 <label>timeline <input type="range" id="timeline" min="0" max="1000" value="1000"></label>
 <button id="play" type="button">replay</button> <span id="timeline-label"></span>
 <label>zoom <input type="range" id="zoom" min="0.2" max="3" step="0.1" value="1"></label>
-<span class="legend">colour = {what}: {legend}; ★ success; red = executed; grey = pruned; size ∝ visits</span>
+<span class="legend">colour = {what}: {legend}; ★ success; red = executed; grey = pruned;
+pink dashed = in flight when the search stopped; size ∝ visits</span>
 </div></header>
 <main><div id="canvas">{render_svg(record)}</div>
 <div id="side"><aside id="panel" data-node=""></aside>
@@ -150,8 +188,12 @@ def render_index(entries: list[tuple[str, dict[str, Any]]], title: str = "search
     for page, rec in entries:
         s = rec["stats"]
         spread = (s.get("value_spread") or {}).get("root")
+        frame = rec.get("frame")
         cells = [
             f'<a href="{html.escape(page)}">{rec["decision"]}</a>',
+            f'<img id="frame-{rec["decision"]}" alt="agentview at decision {rec["decision"]}" src="{frame}">'
+            if frame
+            else "–",
             _fmt(rec["solved"]),
             _fmt(len(rec["nodes"])),
             _fmt(s.get("iterations")),
@@ -161,10 +203,7 @@ def render_index(entries: list[tuple[str, dict[str, Any]]], title: str = "search
             _fmt((s.get("time") or {}).get("wall"), 2),
         ]
         rows.append(f'<tr id="decision-{rec["decision"]}">' + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
-    head = "".join(
-        f"<th>{h}</th>"
-        for h in ("decision", "solved", "nodes", "iterations", "max depth", "path", "root Q_θ spread", "wall (s)")
-    )
+    head = "".join(f"<th>{h}</th>" for h in INDEX_COLUMNS)
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
 <style>{_template("viewer.css")} body {{ padding: 12px; }}</style></head>

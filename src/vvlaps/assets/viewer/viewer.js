@@ -33,6 +33,41 @@
     return '<table class="chunk" id="panel-chunk">' + head + body + "</table>";
   }
 
+  // The end-effector path of the node's incoming chunk (record.ee_paths, metres): top (x-y) and side (x-z)
+  // views, each scaled to the path's own extent (at least 1 cm), start hollow, one dot per control step.
+  function eePath(points) {
+    if (!points || points.length < 2) return "";
+    var size = 150, pad = 12;
+    function view(a, b, name) {
+      var us = points.map(function (p) { return p[a]; }), vs = points.map(function (p) { return p[b]; });
+      var u0 = Math.min.apply(null, us), v0 = Math.min.apply(null, vs);
+      var span = Math.max(0.01, Math.max.apply(null, us) - u0, Math.max.apply(null, vs) - v0);
+      var cu = u0 + (Math.max.apply(null, us) - u0) / 2, cv = v0 + (Math.max.apply(null, vs) - v0) / 2;
+      function px(u) { return pad + (u - cu + span / 2) / span * (size - 2 * pad); }
+      function py(v) { return size - pad - (v - cv + span / 2) / span * (size - 2 * pad); }
+      var line = points.map(function (p) { return px(p[a]).toFixed(1) + "," + py(p[b]).toFixed(1); }).join(" ");
+      var dots = points.map(function (p, i) {
+        return '<circle cx="' + px(p[a]).toFixed(1) + '" cy="' + py(p[b]).toFixed(1) + '" r="' + (i ? 2.5 : 3.5) +
+          '" class="' + (i ? "ee-step" : "ee-start") + '"/>';
+      }).join("");
+      return '<svg class="ee-view" width="' + size + '" height="' + size + '"><text x="4" y="11">' + name +
+        " (" + (span * 100).toFixed(1) + " cm)</text><polyline points=\"" + line + "\"/>" + dots + "</svg>";
+    }
+    var first = points[0], last = points[points.length - 1];
+    var d = [0, 1, 2].map(function (i) { return ((last[i] - first[i]) * 1000).toFixed(1); });
+    return '<h2>end-effector path</h2><div id="panel-ee">' + view(0, 1, "top x–y") + view(0, 2, "side x–z") +
+      "</div><p>Δ = (" + d.join(", ") + ") mm over " + (points.length - 1) + " steps</p>";
+  }
+
+  function flightNote(id) {
+    var notes = (record.stats.in_flight || []).filter(function (f) { return f.path[f.path.length - 1] === id; });
+    return notes.map(function (f) {
+      var what = f.kind === "expand" ? "simulating its candidate " + f.candidate :
+        f.kind === "expand_all" ? "simulating all its candidates" : "evaluating it (a rollout)";
+      return '<p class="inflight-note">an iteration was ' + what + " when it was dropped (" + f.why + ")</p>";
+    }).join("");
+  }
+
   function show(id) {
     var n = nodes[id];
     if (selected !== null) document.getElementById("node-" + selected).classList.remove("selected");
@@ -48,7 +83,8 @@
       row("U", n.u) + row("Q term", n.q_term) + row("λ_V·Q_θ term", n.value_term) + row("score", n.score) +
       row("depth", n.depth) + row("steps", n.steps) + row("parent", n.parent) + row("candidate", n.edge) +
       row("created (s)", n.created) + row("success", n.success) + row("terminal", n.terminal) +
-      row("pruned", !!n.pruned) + row("candidates", n.candidates) + "</table><h2>chunk</h2>" + chunkTable(n.chunk);
+      row("pruned", !!n.pruned) + row("candidates", n.candidates) + "</table>" + flightNote(id) +
+      "<h2>chunk</h2>" + chunkTable(n.chunk) + eePath((record.ee_paths || {})[String(id)]);
   }
 
   function replay() {
@@ -88,6 +124,7 @@
       if (v >= Number(slider.max)) clearInterval(timer);
     }, 40);
   });
+  zoom.value = svg.getAttribute("data-zoom") || "1";  // small trees start zoomed in (page.initial_zoom)
   show(0);
   replay();
   // A link to a node: page.html#node=12 opens with node 12 selected, as a click on it would.
