@@ -372,6 +372,33 @@ def test_bad_value_head_or_library_fails_before_any_env(tmp_path, misfits, argv,
     assert _tree(tmp_path) == [] and not (misfits / "g.sqlite").exists()
 
 
+SUITE_MISMATCH = {
+    "run": ["run", "--planner", "vlaps", "--budget", "5", "--task", "3"],
+    "compare": ["compare", "--budget", "5", "--task", "3", "--out", "{T}/c.json"],
+    "eval-policy": ["eval-policy", "--tasks", "1-3"],
+    "collect": ["collect", "--tasks", "3", "--out", "{T}/v.h5"],
+    "grid": ["grid", "--conditions", "vla", "--tasks", "3", "--init-states", "0", "--db", "{T}/g.sqlite"],
+}
+
+
+@pytest.mark.slow  # a model load (and torch) in a subprocess
+@pytest.mark.parametrize("argv", list(SUITE_MISMATCH.values()), ids=list(SUITE_MISMATCH))
+def test_a_bundle_on_another_suite_is_refused_unless_allowed(tmp_path, argv):
+    """libero_object's bundle on libero_goal task 3: one line naming both suites and the flag, before any env (no
+    OpenGL here); with --allow-suite-mismatch the check passes and the first env is what fails."""
+    argv = [a.format(T=tmp_path) for a in argv]
+    common = ["--policy", "compact:libero_object_weak"]
+    suite = ["--suites", "libero_goal"] if argv[0] == "grid" else ["--suite", "libero_goal"]
+    proc = vvlaps(*argv, *common, *suite, env={"MUJOCO_GL": "bogus"})
+    assert_one_line_error(proc, "was trained for libero_object, not for libero_goal task", "--allow-suite-mismatch")
+    task = "1 ('put the bowl on the stove')" if argv[0] == "eval-policy" else "3 ('open the top drawer and put"
+    assert f"libero_goal task {task}" in proc.stderr
+    assert _tree(tmp_path) == []
+    extra = ["--dry-run"] if argv[0] == "grid" else []  # else: the first env build fails (no OpenGL), after the check
+    allowed = vvlaps(*argv, *common, *suite, "--allow-suite-mismatch", *extra, env={"MUJOCO_GL": "bogus"})
+    assert "was trained for" not in allowed.stderr and (allowed.returncode == 0) == (argv[0] == "grid")
+
+
 @pytest.mark.slow  # a model load (and torch) in a subprocess
 def test_value_report_writes_nothing_on_bad_inputs(tmp_path, misfits):
     from test_value import _synthetic

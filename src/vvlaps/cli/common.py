@@ -13,9 +13,18 @@ def add_suite_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite", default=DEFAULT_SUITE, help=f"a LIBERO suite (default {DEFAULT_SUITE})")
 
 
+def add_mismatch_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--allow-suite-mismatch",
+        action="store_true",
+        help="run a compact VLA on instructions it was not trained on (refused by default)",
+    )
+
+
 def add_planning_flags(p: argparse.ArgumentParser) -> None:
     """What `vvlaps run` and `vvlaps compare` both take: the task, the seed and the search's inputs."""
     add_suite_flag(p)
+    add_mismatch_flag(p)
     p.add_argument("--task", type=int, default=0, help="task id in the suite (default 0)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="episode seed: search sampling (default 0)")
     p.add_argument(

@@ -40,7 +40,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from vvlaps.eval.runner import run_episode
     from vvlaps.eval.video import VideoRecorder
     from vvlaps.io import write_json
-    from vvlaps.policies.registry import default_render_mode, make_policy
+    from vvlaps.policies.registry import check_trained_for, default_render_mode, make_policy
     from vvlaps.provenance import provenance
     from vvlaps.search.mcts import check_fit
     from vvlaps.sim import make_simulator
@@ -50,6 +50,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     task = get_task(args.suite, args.task)
     task.init_state(args.init_state)
     policy = make_policy(policy_spec(args.policy), task, seed=args.seed)
+    check_trained_for(policy, args.suite, [args.task], args.allow_suite_mismatch)
     if policy.readout_dim == 0:
         raise ConfigError(f"{policy.name} has no readout", "compare needs a VLA (V-VLAPS reads its readout)")
     library, cfg, value_fn = planning_inputs(policy, args.library, args.value, args.preset, args.search, vvlaps=True)

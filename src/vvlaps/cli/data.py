@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from vvlaps.cli.args import discount, input_file, nonneg_float, nonneg_int, output_file, positive_int
-from vvlaps.cli.common import add_suite_flag, policy_spec
+from vvlaps.cli.common import add_mismatch_flag, add_suite_flag, policy_spec
 from vvlaps.cli.fields import add_fields
 from vvlaps.data.config import CollectConfig
 
@@ -85,6 +85,7 @@ def _cmd_collect(args: argparse.Namespace) -> int:
         noise=args.noise,
         render=args.render,
         workers=args.workers,
+        allow_suite_mismatch=args.allow_suite_mismatch,
     )
     print(
         f"collected {summary['episodes']} episodes ({summary['successes']} successes), {summary['rows']} "
@@ -159,6 +160,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     co = sub.add_parser("collect", help="plain VLA rollouts with readouts and Monte Carlo targets (resumable)")
     co.add_argument("--policy", default="compact", help="a VLA spec or checkpoint directory")
     add_suite_flag(co)
+    add_mismatch_flag(co)
     co.add_argument("--tasks", help="task ids (default: all)")
     add_fields(co, CollectConfig)
     co.add_argument(  # the flag's old name, kept working

@@ -6,6 +6,7 @@ import argparse
 
 from vvlaps.cli.args import nonneg_float, nonneg_int, output_file, positive_float, positive_int
 from vvlaps.cli.common import (
+    add_mismatch_flag,
     add_planning_flags,
     add_suite_flag,
     planned_episode,
@@ -43,7 +44,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from vvlaps.eval.runner import run_episode
     from vvlaps.eval.video import VideoRecorder
     from vvlaps.io import write_json
-    from vvlaps.policies.registry import default_render_mode, make_policy
+    from vvlaps.policies.registry import check_trained_for, default_render_mode, make_policy
     from vvlaps.sim import make_simulator
     from vvlaps.sim.gl import probe
     from vvlaps.sim.suites import get_task
@@ -54,6 +55,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         task.init_state(args.init_state)  # validate before the (slow) env is built
     policy = make_policy(args.policy, task, seed=args.seed)
+    check_trained_for(policy, args.suite, [args.task], args.allow_suite_mismatch)
     planning = None
     if args.planner != "none":
         planning = _planning_setup(args, policy)
@@ -175,13 +177,14 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
 def _cmd_eval_policy(args: argparse.Namespace) -> int:
 
     from vvlaps.eval.policy_eval import PolicyJob, evaluate_policy
-    from vvlaps.policies.registry import default_render_mode, make_policy
+    from vvlaps.policies.registry import check_trained_for, default_render_mode, make_policy
     from vvlaps.sim.suites import get_task, ids_or_all, num_tasks, parse_ids
 
     spec = policy_spec(args.policy)
     tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     first = get_task(args.suite, tasks[0])
     policy = make_policy(spec, first)
+    check_trained_for(policy, args.suite, tasks, args.allow_suite_mismatch)
     render = args.render or default_render_mode(policy)
     if args.random_resets is not None:
         # Seeds disjoint from the demonstrations' (attempt_seed(base, t, k) < 10^8 for demo --seed 0–9).
@@ -280,6 +283,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ep = sub.add_parser("eval-policy", help="reactive success on the fixed init states, per task")
     ep.add_argument("--policy", required=True, help="a checkpoint directory or a policy spec (compact:DIR, expert)")
     add_suite_flag(ep)
+    add_mismatch_flag(ep)
     ep.add_argument("--tasks", help="task ids (default: all)")
     starts = ep.add_mutually_exclusive_group()
     starts.add_argument("--init-states", help="fixed init states, e.g. 0-9 (the default): the evaluation")

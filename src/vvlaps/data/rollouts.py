@@ -93,15 +93,17 @@ def collect_rollouts(
     workers: int = CollectConfig.workers,
     progress: bool = True,
     keep_parts: bool = False,
+    allow_suite_mismatch: bool = False,
 ) -> dict[str, float]:
     """Run (or resume) the collection and merge it into ``out``; returns a summary."""
-    from vvlaps.policies.registry import default_render_mode, make_policy
+    from vvlaps.policies.registry import check_trained_for, default_render_mode, make_policy
     from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task
 
     probe = make_policy(policy, get_task(suite, tasks[0]))  # fail fast on a bad spec or a readout-less policy
     if probe.readout_dim == 0:
         raise ConfigError(f"{probe.name} has no readout", "collect with a VLA, not a scripted expert")
+    check_trained_for(probe, suite, tasks, allow_suite_mismatch)
     render = render or default_render_mode(probe)
     out = Path(out)
     parts = out.with_name(out.name + ".parts")

@@ -32,7 +32,9 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 RENDERS: tuple[str, ...] = ("exact", "fast")
 LIMITS: tuple[str, ...] = ("libero", "vlaps")  # the keys of vvlaps.sim.suites.MAX_STEPS (a test checks)
 # Not part of the config hash: they change how a grid runs, never what an episode does.
-RUNTIME_FIELDS: frozenset[str] = frozenset({"db", "backend", "address", "workers", "retries", "threads"})
+RUNTIME_FIELDS: frozenset[str] = frozenset(
+    {"db", "backend", "address", "workers", "retries", "threads", "allow_suite_mismatch"}
+)
 
 # A task selection: "all", an id list like "0-4" / "0,3,6", a YAML list [0, 3], or {sample: N, seed: S}
 # (N distinct task ids drawn with numpy's default_rng(S), then sorted: the paper's 10 libero_90 tasks).
@@ -71,6 +73,8 @@ class GridConfig:
             ``<db stem>_trees/<episode key>/``; open with ``vvlaps view``; the report links them).
         tree_images: with ``trees``, an agentview thumbnail and the chunk's end-effector path for each tree's
             first N nodes (rendered after the episode: they cost its budget nothing).
+        allow_suite_mismatch: run a compact VLA on suites whose instructions it was not trained on (refused by
+            default: it runs, but out of distribution).
         db: the SQLite results store.
         backend: ``local`` (a process pool) or ``ray``.
         address: the Ray cluster address (e.g. ``auto`` or ``ray://host:10001``); unset (None): a local Ray.
@@ -78,7 +82,7 @@ class GridConfig:
         retries: retries of an episode that raised or lost its worker.
         threads: torch threads per worker: 1 keeps workers from fighting over cores, and results identical.
 
-    The last six say how to run, not what: they are not hashed (see the module doc).
+    ``allow_suite_mismatch`` and the last six say how to run, not what: they are not hashed (see the module doc).
     """
 
     name: str = "grid"
@@ -101,6 +105,7 @@ class GridConfig:
     videos: bool = False
     trees: bool = False
     tree_images: int = field(default=0, metadata={"range": "nonneg"})
+    allow_suite_mismatch: bool = False
     db: str = "results.sqlite"
     backend: str = field(default="local", metadata={"choices": BACKENDS})
     address: str | None = None

@@ -134,7 +134,13 @@ def _policy_fingerprint(spec: str, policy: Any) -> str:
 
 def resolve(cfg: GridConfig) -> dict[str, Any]:
     """Every default made concrete and checked (one-line errors before any episode starts)."""
-    from vvlaps.policies.registry import default_library, default_render_mode, default_value_head, make_policy
+    from vvlaps.policies.registry import (
+        check_trained_for,
+        default_library,
+        default_render_mode,
+        default_value_head,
+        make_policy,
+    )
     from vvlaps.sim.suites import get_task, num_tasks
 
     tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
@@ -147,6 +153,8 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         inits[s] = sorted(set(parse_ids(text, n_init, "init-state id")))
     first = get_task(cfg.suites[0], tasks[cfg.suites[0]][0])
     policy = make_policy(cfg.policy, first)
+    for s in cfg.suites:  # every task of every suite, before any episode starts
+        check_trained_for(policy, s, tasks[s], cfg.allow_suite_mismatch)
     planned = [c for c in cfg.conditions if c in PLANNED]
     valued = [c for c in cfg.conditions if c in VALUED]
     if valued and policy.readout_dim == 0:

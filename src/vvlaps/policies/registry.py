@@ -59,6 +59,35 @@ def default_value_head(policy: Policy) -> Path:
     return _beside(policy, "value_head", "value head", "--value DIR")
 
 
+def trained_suites(instructions) -> list[str]:
+    """The standard suites that share an instruction with ``instructions`` (a policy's training set)."""
+    from vvlaps.sim.suites import SUITES, suite_instructions
+
+    known = set(instructions)
+    return [s for s in SUITES if known & set(suite_instructions(s))]
+
+
+def check_trained_for(policy: Policy, suite: str, tasks, allow: bool = False) -> None:
+    """A policy that knows its training instructions (a compact VLA) runs only on those, unless ``allow``.
+
+    Another suite's instruction runs without complaint but out of distribution (libero_object's bundle on
+    libero_goal scores 0, silently), so the CLI and the grid check every task before any episode starts."""
+    known = getattr(policy, "instructions", None)
+    if allow or not known:
+        return
+    from vvlaps.sim.suites import suite_instructions
+
+    names = suite_instructions(suite)
+    unseen = [t for t in tasks if names[t] not in set(known)]
+    if unseen:
+        t = unseen[0]
+        trained = ", ".join(trained_suites(known)) or f"{len(known)} other instructions"
+        raise ConfigError(
+            f"{policy.name} was trained for {trained}, not for {suite} task {t} ('{names[t]}')",
+            f"use a bundle trained on {suite}, or pass --allow-suite-mismatch",
+        )
+
+
 def default_render_mode(policy: Policy) -> str:
     """A learned policy must run in the render mode it was trained in; experts do not look at images."""
     return getattr(policy, "render_mode", "exact")

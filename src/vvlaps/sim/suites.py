@@ -129,6 +129,13 @@ def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpe
     )
 
 
+@functools.cache
+def suite_instructions(suite: str) -> tuple[str, ...]:
+    """Every task's instruction, by task id (no BDDL parsed, no init states loaded)."""
+    bench = _benchmark(suite)
+    return tuple(bench.get_task(i).language for i in range(bench.n_tasks))
+
+
 def list_tasks(suite: str) -> list[TaskSpec]:
     return [get_task(suite, i) for i in range(num_tasks(suite))]
 

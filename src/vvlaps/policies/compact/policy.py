@@ -54,6 +54,11 @@ class CompactPolicy:
         path = Path(path)
         return cls(load_checkpoint(path), name=f"compact:{path.name}", checkpoint_dir=path)
 
+    @property
+    def instructions(self) -> list[str]:
+        """The instructions it was trained on (`registry.check_trained_for`)."""
+        return list(self.ckpt.instructions)
+
     def text_embedding(self, instruction: str) -> np.ndarray:
         return text_encoder.encode([instruction], known=self._known)[0]
 

@@ -1,0 +1,78 @@
+#!/usr/bin/env bash
+# A paper-matched compact-VLA bundle for one LIBERO suite: demonstrations, a training length chosen on seeded
+# random-reset validation (never on the fixed init states), one evaluation on init states 0-9, value data from
+# init states 0, 3, 6, 9, the value head, the library and the value report.
+#
+#   scripts/suite_bundle.sh SUITE TARGET_PERCENT      e.g. scripts/suite_bundle.sh libero_spatial 81
+#
+# TARGET_PERCENT is the reactive success of the paper's Octo on that suite (Neary et al., Table 1: object 37,
+# spatial 81, goal 88, libero_10 38, libero_90 57). Every step is skipped when its output exists, so a stopped
+# run resumes where it stopped. Knobs (environment): OUT (build/assets), PER_TASK demos per task (10), EVERY
+# steps between validations (500), MAX_STEPS the cosine schedule's length (4000), VAL random resets per task per
+# validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise).
+set -euo pipefail
+SUITE=$1
+TARGET=$2
+OUT=${OUT:-build/assets}
+PER_TASK=${PER_TASK:-10}
+EVERY=${EVERY:-500}
+MAX_STEPS=${MAX_STEPS:-4000}
+VAL=${VAL:-5}
+VALUE_EPISODES=${VALUE_EPISODES:-6}
+name=${SUITE}
+demos="$OUT/${SUITE}_fast_${PER_TASK}.hdf5"
+run="$OUT/runs/$name"              # the training run (resumable) and a copy of it at every validation
+reports="$OUT/reports/$name"
+mkdir -p "$run" "$reports"
+
+[ -f "$demos" ] || vvlaps demos generate --suite "$SUITE" --per-task "$PER_TASK" --render fast --seed 0 \
+  --workers 2 --out "$demos"
+
+# Validation: train in EVERY-step pieces of one MAX_STEPS schedule; after each, random-reset success. Stop once two
+# validations in a row are above TARGET + 10 (more training only moves away from the target).
+above=0
+for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
+  val="$reports/val_$s.json"
+  if [ ! -f "$val" ]; then
+    vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" --stop-after "$EVERY" \
+      --checkpoint-every "$EVERY" --seed 0 --threads 2
+    rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
+    vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" --random-resets "$VAL" --workers 2 --out "$val"
+  fi
+  rate=$(python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$val")
+  echo "[$name] validation after $s steps: $rate % (target $TARGET %)"
+  if ((rate > TARGET + 10)); then above=$((above + 1)); else above=0; fi
+  ((above >= 2)) && break
+done
+
+# The validated step count closest to the target (the fewer steps on a tie), written down with every rate.
+choice="$reports/choice.json"
+python - "$reports" "$TARGET" "$choice" <<'EOF'
+import json, pathlib, sys
+reports, target, out = pathlib.Path(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
+rates = {int(p.stem[4:]): 100 * json.loads(p.read_text())["success_rate"] for p in reports.glob("val_*.json")}
+best = min(rates, key=lambda s: (abs(rates[s] - target), s))
+json.dump({"target_percent": target, "validation_percent": dict(sorted(rates.items())), "chosen_steps": best},
+          open(out, "w"), indent=1)
+print(f"chosen: {best} steps ({rates[best]:.0f} % on validation, target {target:.0f} %)")
+EOF
+steps=$(python -c "import json,sys; print(json.load(open(sys.argv[1]))['chosen_steps'])" "$choice")
+ck="$OUT/compact_$name"
+if [ ! -f "$ck/model.safetensors" ]; then
+  rm -rf "$ck" && cp -r "$run/step_$steps" "$ck"
+  rm -f "$ck/optimizer.safetensors" "$ck/train_state.json"  # training state: not shipped
+fi
+# Evaluated once, on the fixed init states.
+[ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" --init-states 0-9 --workers 2 \
+  --out "$reports/eval.json"
+[ -f "$OUT/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" --init-states 0,3,6,9 \
+  --episodes-per-state "$VALUE_EPISODES" --out "$OUT/$name.value.h5"
+[ -f "$OUT/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" --init-states 1,2,4,5,7,8 \
+  --episodes-per-state 1 --out "$OUT/$name.heldout.h5"
+[ -f "$ck/value_head/value_head.safetensors" ] || vvlaps train-value --data "$OUT/$name.value.h5" \
+  --out "$ck/value_head" --policy "$ck"
+[ -f "$ck/library.npy" ] || vvlaps build-library --rollouts "$OUT/$name.value.h5" "$demos" --k 2000 \
+  --out "$ck/library.npy"
+[ -d "$reports/value" ] || vvlaps value-report --head "$ck/value_head" --data "$OUT/$name.value.h5" \
+  --heldout "$OUT/$name.heldout.h5" --out "$reports/value"
+echo "bundle in $ck (reports in $reports); copy it to src/vvlaps/assets/ to ship it"
