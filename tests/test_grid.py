@@ -262,7 +262,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
         assert len(files) == (r["decisions"] if r["condition"] != "vla" else 0)
         for tree in files[:1]:  # --tree-images 2: the root and its first child, and that child's chunk path
             rec = load_tree(tree)
-            assert sorted(rec["thumbnails"]) == ["0", "1"] and list(rec["ee_paths"]) == ["1"] and rec["frame"]
+            assert sorted(rec["thumbnails"]) == ["0", "1"] and list(rec["ee_paths"]) == ["1"]
 
     assert main(["grid-status", "--db", str(db)]) == 0
     status = capsys.readouterr().out
@@ -396,7 +396,7 @@ def test_paper_preset_yaml_and_the_missing_ray_message(art, tmp_path, monkeypatc
 
     (tmp_path / "grid.yaml").write_text(
         f"preset: paper\npolicy: compact:{art.policy}\nlibrary: {LIBRARY}\nvalue_head: {art.value_head}\n"
-        "search:\n  c_puct: 1.4\n"
+        "search:\n  c_puct: 1.4\nallow_suite_mismatch: true\n"  # one libero_object policy on all five suites
     )
     cfg = load_grid_config(tmp_path / "grid.yaml")
     assert cfg.budgets == (600.0, 1800.0) and cfg.suite_tasks == {"libero_90": {"sample": 10, "seed": 0}}

@@ -227,9 +227,7 @@ def test_tree_thumbnails_are_renders_of_their_nodes_snapshots(setup, public_libr
 def test_chunk_ee_paths_replay_each_node_from_its_parent(setup, public_library):
     """`--tree-images` paths: the parent's end-effector position, then one per executed step, ending at the
     node's own position; the replay from the parent's snapshot reaches exactly the node's state."""
-    from vvlaps.sim.types import AGENTVIEW, CameraSpec
     from vvlaps.viewer.ee_path import chunk_ee_paths
-    from vvlaps.viewer.thumbnails import decision_frame, decode_png
 
     sim, policy, easy = setup
     res = _search(sim, policy, public_library, easy, cfg=CFG.replace(iterations=3, terminate_on_success=False))
@@ -249,7 +247,3 @@ def test_chunk_ee_paths_replay_each_node_from_its_parent(setup, public_library):
             sim.restore(state)
             np.testing.assert_allclose(point, sim.observe(()).ee_pos, atol=5e-5)
         assert np.linalg.norm(np.subtract(points[-1], points[0])) > 1e-4, "a chunk moves the gripper"
-    frame = decode_png(decision_frame(sim, tree))
-    sim.restore(tree.states[0])
-    assert frame.shape == (96, 96, 3)
-    np.testing.assert_array_equal(frame, sim.render(CameraSpec(AGENTVIEW, 96, 96)))

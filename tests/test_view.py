@@ -101,10 +101,10 @@ def test_in_flight_iterations_are_marked_and_small_trees_zoomed_in():
     rec = build_record(res, 0, get_preset("paper"))
     (flight,) = rec["stats"]["in_flight"]  # the second worker's iteration when the first found the success
     page = render_page(rec)
-    for v in flight["path"]:
+    for v in flight["path"][1:]:  # not the root, which is on every path
         assert re.search(rf'<circle id="node-{v}" class="[^"]*inflight', page), v
     assert f'id="pending-{flight["path"][-1]}-{flight["candidate"]}"' in page
-    others = set(range(len(rec["nodes"]))) - set(flight["path"])
+    others = set(range(len(rec["nodes"]))) - set(flight["path"][1:])
     assert not any(re.search(rf'<circle id="node-{v}" class="[^"]*inflight', page) for v in others)
     svg = re.search(r'<svg id="tree-svg"[^>]*>', page).group(0)
     attr = {a: float(re.search(rf' {a}="([\d.]+)"', svg).group(1)) for a in ("width", "data-width", "data-height")}
@@ -118,14 +118,14 @@ def test_the_index_shows_each_decisions_frame_and_refuses_other_images(tmp_path,
     trees = tmp_path / "trees"
     trees.mkdir()
     frame = encode_png(np.full((8, 8, 3), 200, np.uint8))
-    write_tree(trees / "a.json.gz", {**records[0], "frame": frame})
-    write_tree(trees / "b.json.gz", records[1])  # recorded without a simulator: no frame
+    write_tree(trees / "a.json.gz", {**records[0], "thumbnails": {"0": frame}})  # the root's: the decision's scene
+    write_tree(trees / "b.json.gz", records[1])  # recorded without thumbnails: no frame
     assert main(["view", str(trees)]) == 0
     index = (trees / "index.html").read_text()
     assert f'<img id="frame-0" alt="agentview at decision 0" src="{frame}">' in index and 'id="frame-1"' not in index
     bad = tmp_path / "bad"
     bad.mkdir()
-    write_tree(bad / "x.json.gz", {**records[0], "frame": 'x" onerror="alert(1)'})
+    write_tree(bad / "x.json.gz", {**records[0], "thumbnails": {"0": 'x" onerror="alert(1)'}})
     write_tree(bad / "y.json.gz", {**records[1], "thumbnails": {"0": "javascript:alert(1)"}})
     for name in ("x", "y"):
         capsys.readouterr()

@@ -90,19 +90,18 @@ class SearchAgent:
 
     def write_trees(self, out_dir: str | Path, images: int = 0) -> list[Path]:
         """One ``decision_NNN.json.gz`` per search (`vvlaps.search.record`, `vvlaps view`) in ``out_dir``; with
-        ``images``, agentview thumbnails and chunk end-effector paths of each tree's first ``images`` nodes. Every
-        record has the root's agentview (``frame``) for the index page. Restores the simulator: call it when the
+        ``images``, agentview thumbnails and chunk end-effector paths of each tree's first ``images`` nodes (the
+        root's thumbnail is the index page's frame of the decision). Restores the simulator: call it when the
         episode is over."""
         from vvlaps.search.record import build_record, write_tree
         from vvlaps.viewer.ee_path import chunk_ee_paths
-        from vvlaps.viewer.thumbnails import decision_frame, node_thumbnails
+        from vvlaps.viewer.thumbnails import node_thumbnails
 
         out = Path(out_dir)
         out.mkdir(exist_ok=True)
         valued, paths = self.mcts.value_fn is not None, []
         for i, res in enumerate(self.searches or []):
             rec = build_record(res, i, self.mcts.cfg, with_value=valued)
-            rec["frame"] = decision_frame(self.sim, res.tree)
             if images:
                 rec["thumbnails"] = node_thumbnails(self.sim, res.tree, images)
                 rec["ee_paths"] = chunk_ee_paths(self.sim, res.tree, images)

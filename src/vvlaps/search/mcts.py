@@ -221,7 +221,7 @@ class MCTS:
         `tree.reroot`); its nodes and statistics are kept and the search goes on from them.
         """
         cfg = self.cfg
-        t_start = time.perf_counter()
+        t_start, cpu_start = time.perf_counter(), time.process_time()
         stats = SearchStats()
         per_iteration = cfg.num_candidates if cfg.expansion == "all" else 1
         capacity = (cfg.iterations + 1) * per_iteration + 2
@@ -240,6 +240,7 @@ class MCTS:
         stats.timed_out, stats.worker_restarts = report.timed_out, report.worker_restarts
         stats.nodes, stats.max_depth = tree.size, tree.max_depth()
         stats.time["wall"] = time.perf_counter() - t_start
+        stats.time["cpu"] = time.process_time() - cpu_start  # this process only (not its pool's workers)
         rng = np.random.default_rng([self.seed, decision, 1 << 20])
         return SearchResult.build(tree, stats, run.solution, cfg, rng)
 

@@ -203,8 +203,7 @@ def check_record(record: Any) -> str | None:
         if not isinstance(per_node, dict) or not all(k.isdigit() and int(k) < len(nodes) for k in per_node):
             return f"its {key} are not keyed by node ids"
     # The page puts images into src attributes: only PNG data URLs, so a record cannot inject markup.
-    images = [*record.get("thumbnails", {}).values(), *([record["frame"]] if record.get("frame") else [])]
-    if not all(isinstance(x, str) and _PNG_URL.fullmatch(x) for x in images):
+    if not all(isinstance(x, str) and _PNG_URL.fullmatch(x) for x in record.get("thumbnails", {}).values()):
         return "an image of it is not a PNG data URL"
     problem = _path_problem(nodes, record.get("executed"))
     if problem:

@@ -13,7 +13,9 @@ from vvlaps.search.tree import Tree
 
 
 def _times() -> dict[str, float]:
-    return {"sim": 0.0, "render": 0.0, "policy": 0.0, "value": 0.0, "tree": 0.0, "wall": 0.0}
+    # Seconds; the parts are wall time inside the search's own process. ``cpu``: that process's CPU time, so that
+    # wall - cpu of an in-process search is time the machine gave to something else (noisy neighbours, a VM).
+    return {"sim": 0.0, "render": 0.0, "policy": 0.0, "value": 0.0, "tree": 0.0, "wall": 0.0, "cpu": 0.0}
 
 
 @dataclass

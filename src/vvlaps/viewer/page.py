@@ -43,7 +43,7 @@ def in_flight_marks(record: dict[str, Any]) -> tuple[set[int], list[tuple[int, i
     on_path: set[int] = set()
     pending: list[tuple[int, int, str]] = []
     for flight in (record.get("stats") or {}).get("in_flight", []):
-        on_path.update(flight["path"])
+        on_path.update(flight["path"][1:])  # the root is on every path: marking it says nothing
         if flight.get("candidate", -1) >= 0:
             pending.append((flight["path"][-1], flight["candidate"], flight.get("why", "")))
     return on_path, pending
@@ -188,7 +188,7 @@ def render_index(entries: list[tuple[str, dict[str, Any]]], title: str = "search
     for page, rec in entries:
         s = rec["stats"]
         spread = (s.get("value_spread") or {}).get("root")
-        frame = rec.get("frame")
+        frame = (rec.get("thumbnails") or {}).get("0")  # the root: the scene the decision was taken in
         cells = [
             f'<a href="{html.escape(page)}">{rec["decision"]}</a>',
             f'<img id="frame-{rec["decision"]}" alt="agentview at decision {rec["decision"]}" src="{frame}">'

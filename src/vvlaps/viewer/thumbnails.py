@@ -31,14 +31,6 @@ def decode_png(url: str) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(base64.b64decode(url.removeprefix(PREFIX)))).convert("RGB"))
 
 
-def decision_frame(sim, tree, size: int = 96) -> str | None:
-    """The agentview at the search's root: the scene the decision was taken in (the index page shows it)."""
-    if tree.size == 0 or tree.states[0] is None:
-        return None
-    sim.restore(tree.states[0])
-    return encode_png(sim.render(CameraSpec(AGENTVIEW, size, size)))
-
-
 def node_thumbnails(sim, tree, n: int, size: int = 64) -> dict[str, str]:
     """The agentview (as the policy sees it) at the first ``n`` nodes of ``tree`` in creation order.
 
