@@ -32,7 +32,9 @@ BACKENDS: tuple[str, ...] = ("local", "ray")
 RENDERS: tuple[str, ...] = ("exact", "fast")
 LIMITS: tuple[str, ...] = ("libero", "vlaps")  # the keys of vvlaps.sim.suites.MAX_STEPS (a test checks)
 # Not part of the config hash: they change how a grid runs, never what an episode does.
-RUNTIME_FIELDS: frozenset[str] = frozenset({"db", "backend", "address", "workers", "retries", "threads"})
+RUNTIME_FIELDS: frozenset[str] = frozenset(
+    {"db", "backend", "address", "workers", "retries", "threads", "allow_suite_mismatch"}
+)
 
 # A task selection: "all", an id list like "0-4" / "0,3,6", a YAML list [0, 3], or {sample: N, seed: S}
 # (N distinct task ids drawn with numpy's default_rng(S), then sorted: the paper's 10 libero_90 tasks).
@@ -69,6 +71,10 @@ class GridConfig:
         videos: record an mp4 of every episode (beside the database, linked from the report).
         trees: record every search of the planned episodes, one tree record per decision (beside the database,
             ``<db stem>_trees/<episode key>/``; open with ``vvlaps view``; the report links them).
+        tree_images: with ``trees``, an agentview thumbnail and the chunk's end-effector path for each tree's
+            first N nodes (rendered after the episode: they cost its budget nothing).
+        allow_suite_mismatch: run a compact VLA on suites whose instructions it was not trained on (refused by
+            default: it runs, but out of distribution).
         db: the SQLite results store.
         backend: ``local`` (a process pool) or ``ray``.
         address: the Ray cluster address (e.g. ``auto`` or ``ray://host:10001``); unset (None): a local Ray.
@@ -76,7 +82,7 @@ class GridConfig:
         retries: retries of an episode that raised or lost its worker.
         threads: torch threads per worker: 1 keeps workers from fighting over cores, and results identical.
 
-    The last six say how to run, not what: they are not hashed (see the module doc).
+    ``allow_suite_mismatch`` and the last six say how to run, not what: they are not hashed (see the module doc).
     """
 
     name: str = "grid"
@@ -98,6 +104,8 @@ class GridConfig:
     search_workers: int = field(default=1, metadata={"range": "positive"})
     videos: bool = False
     trees: bool = False
+    tree_images: int = field(default=0, metadata={"range": "nonneg"})
+    allow_suite_mismatch: bool = False
     db: str = "results.sqlite"
     backend: str = field(default="local", metadata={"choices": BACKENDS})
     address: str | None = None
@@ -131,6 +139,7 @@ class GridConfig:
         for s in (*self.suites, *self.suite_tasks):
             need(s in SUITES, f"unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
         need(len(set(self.suites)) == len(self.suites), "a suite is listed twice")
+        need(self.tree_images == 0 or self.trees, "tree_images needs trees", "add --trees (trees: true)")
         if PLANNED & set(self.conditions):
             need(bool(self.budgets), "planned conditions need at least one budget", "e.g. budgets: [600, 1800]")
         need(all(b > 0 for b in self.budgets), "budgets must be positive seconds")

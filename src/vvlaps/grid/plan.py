@@ -48,6 +48,7 @@ class RunSpec:
     videos: bool
     config_hash: str
     trees: bool = False  # after config_hash: a default, for configs stored before trees could be recorded
+    tree_images: int = 0
 
     def value_head(self, suite: str) -> str:
         return dict(self.value_heads)[suite]
@@ -133,7 +134,13 @@ def _policy_fingerprint(spec: str, policy: Any) -> str:
 
 def resolve(cfg: GridConfig) -> dict[str, Any]:
     """Every default made concrete and checked (one-line errors before any episode starts)."""
-    from vvlaps.policies.registry import default_library, default_render_mode, default_value_head, make_policy
+    from vvlaps.policies.registry import (
+        check_trained_for,
+        default_library,
+        default_render_mode,
+        default_value_head,
+        make_policy,
+    )
     from vvlaps.sim.suites import get_task, num_tasks
 
     tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
@@ -146,6 +153,8 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         inits[s] = sorted(set(parse_ids(text, n_init, "init-state id")))
     first = get_task(cfg.suites[0], tasks[cfg.suites[0]][0])
     policy = make_policy(cfg.policy, first)
+    for s in cfg.suites:  # every task of every suite, before any episode starts
+        check_trained_for(policy, s, tasks[s], cfg.allow_suite_mismatch)
     planned = [c for c in cfg.conditions if c in PLANNED]
     valued = [c for c in cfg.conditions if c in VALUED]
     if valued and policy.readout_dim == 0:
@@ -233,6 +242,7 @@ def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
         search_workers=g["search_workers"],
         videos=bool(g["videos"]),
         trees=bool(g.get("trees", False)),
+        tree_images=int(g.get("tree_images", 0)),
         config_hash=resolved_hash(resolved),
     )
     return [EpisodeJob(*e, spec) for e in grid_episodes(resolved)]

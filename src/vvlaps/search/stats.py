@@ -13,7 +13,9 @@ from vvlaps.search.tree import Tree
 
 
 def _times() -> dict[str, float]:
-    return {"sim": 0.0, "render": 0.0, "policy": 0.0, "value": 0.0, "tree": 0.0, "wall": 0.0}
+    # Seconds; the parts are wall time inside the search's own process. ``cpu``: that process's CPU time, so that
+    # wall - cpu of an in-process search is time the machine gave to something else (noisy neighbours, a VM).
+    return {"sim": 0.0, "render": 0.0, "policy": 0.0, "value": 0.0, "tree": 0.0, "wall": 0.0, "cpu": 0.0}
 
 
 @dataclass
@@ -33,6 +35,9 @@ class SearchStats:
     rollout_cutoffs: int = 0  # rollouts stopped by the value cut-off
     pruned: int = 0  # children cut at expansion (prune_top_k)
     reused_nodes: int = 0  # nodes carried over from the last search (reuse_tree)
+    # Iterations dropped before they backed up: {path (root ... the node worked on), kind (expand, expand_all,
+    # evaluate), candidate (expand: k, else -1), why (deadline, stopped: a success ended the search, worker_died)}.
+    in_flight: list[dict[str, Any]] = field(default_factory=list)
     root_psi_vla: float | None = None  # ψ of the VLA's own chunk at the root (None when it is not a candidate)
     timed_out: bool = False
     solved: bool = False
