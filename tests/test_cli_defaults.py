@@ -95,7 +95,12 @@ def test_every_flag_from_a_config_field_has_its_default_help_and_check(tmp_path)
     fields_of = {cls: {f.name: f for f in dataclasses.fields(cls)} for cls in set().union(*CONFIGS.values())}
     assert {a.dest for a in generated["train-value"]} == set(fields_of[ValueTrainConfig]), "every field a flag"
     assert {a.dest for a in generated["collect"]} == set(fields_of[CollectConfig]), "every field a flag"
-    assert {a.dest for a in generated["grid"]} == set(fields_of[GridConfig]) - {"suite_tasks", "search", "value_head"}
+    assert {a.dest for a in generated["grid"]} == set(fields_of[GridConfig]) - {
+        "suite_tasks",
+        "search",
+        "value_head",
+        "policy",
+    }
     for command, actions in generated.items():
         for action in actions:
             cls, name = action.config_field
@@ -144,10 +149,11 @@ FLAGS = {
     "seed steps stop-after threads",
     "train-value": "balance-seed batch-size data epochs hidden lr min-lr-ratio out policy seed shuffle-targets "
     "split-seed",
-    "grid": "address backend budgets conditions config db dry-run init-states library limits max-steps name no-live "
-    "policy preset progress-every render retries search search-preset search-workers seeds suites tasks threads "
-    "trees value-head videos workers",
-    "collect": "episodes-per-state gamma gamma-per-decision init-states noise out policy render suite tasks workers",
+    "grid": "address allow-suite-mismatch backend budgets conditions config db dry-run init-states library limits "
+    "max-steps name no-live policy preset progress-every render retries search search-preset search-workers seeds "
+    "suites tasks threads tree-images trees value-head videos workers",
+    "collect": "allow-suite-mismatch episodes-per-state gamma gamma-per-decision init-states noise out policy render "
+    "suite tasks workers",
 }
 
 

@@ -429,6 +429,36 @@ def test_paper_preset_yaml_and_the_missing_ray_message(art, tmp_path, monkeypatc
     assert not (tmp_path / "r.sqlite").exists()
 
 
+def test_one_policy_per_suite(art, tmp_path, capsys):
+    """``--policy suite=SPEC,...``: each suite's episodes run that suite's policy; a spec given for every suite and
+    the same spec per suite give the same episode keys; a mapping must name every suite and only real ones."""
+    import shutil
+
+    other = tmp_path / "other_policy"
+    shutil.copytree(art.policy, other)
+    (other / "config.json").write_text(
+        (other / "config.json").read_text().replace('"format"', '"note": 1, "format"', 1)
+    )
+    base = ["grid", "--conditions", "vla,vlaps", "--budgets", "5", "--tasks", "0", "--init-states", "0", "--library"]
+    base += [LIBRARY, "--suites", "libero_object,libero_spatial", "--allow-suite-mismatch"]
+    one = _plan([*base, "--policy", f"compact:{art.policy}"])
+    same = _plan([*base, "--policy", f"libero_object=compact:{art.policy},libero_spatial=compact:{art.policy}"])
+    mixed = _plan([*base, "--policy", f"libero_object=compact:{art.policy},libero_spatial=compact:{other}"])
+    assert [j.key for j in one.jobs] == [j.key for j in same.jobs]
+    spec = dict(mixed.jobs[0].spec.policies)
+    assert spec == {"libero_object": f"compact:{art.policy}", "libero_spatial": f"compact:{other}"}
+    keys = {(j.suite, j.key) for j in one.jobs}, {(j.suite, j.key) for j in mixed.jobs}
+    assert {k for s, k in keys[0] if s == "libero_object"} == {k for s, k in keys[1] if s == "libero_object"}
+    assert not {k for s, k in keys[0] if s == "libero_spatial"} & {k for s, k in keys[1] if s == "libero_spatial"}
+    for policy, fragment in (
+        (f"libero_object=compact:{art.policy}", "policy has no entry for libero_spatial"),
+        (f"libero_object=compact:{art.policy},libero_100=x", "unknown"),
+    ):
+        assert main([*base, "--policy", policy, "--db", str(tmp_path / "x.sqlite"), "--dry-run"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and fragment in err[0], err
+
+
 def test_a_schema_1_store_is_read_but_refuses_new_conditions(tmp_path):
     """Stores made before vvlaps-plus existed (schema 1) still open; a grid with vvlaps-plus on one stops in one
     line before any episode, and a new store takes every condition."""

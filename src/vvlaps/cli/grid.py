@@ -14,7 +14,7 @@ from vvlaps.grid.config import GridConfig
 
 # `grid` flags made from GridConfig fields; `search` and `value_head` have flags of their own (KEY=VALUE items;
 # DIR or suite=DIR pairs), `suite_tasks` none.
-_BY_HAND = ("suite_tasks", "search", "value_head")
+_BY_HAND = ("suite_tasks", "search", "value_head", "policy")
 _FIELDS = [f.name for f in dataclasses.fields(GridConfig)]
 GRID_FLAGS = tuple(name for name in _FIELDS if name not in _BY_HAND)
 
@@ -33,6 +33,8 @@ def _grid_config(args: argparse.Namespace) -> GridConfig:
         changes["search"] = {**cfg.search, **parse_overrides(args.search)}
     if args.value_head is not None:
         changes["value_head"] = _value_heads(args.value_head)
+    if args.policy is not None:
+        changes["policy"] = _per_suite_policy(args.policy)
     return cfg.replace(**changes) if changes else cfg
 
 
@@ -46,6 +48,17 @@ def _value_heads(text: str) -> str | dict[str, str]:
     if any(len(kv) != 2 or not all(kv) for kv in items):
         raise ConfigError(f"bad --value-head '{text}'", "write DIR, or suite=DIR,suite=DIR")
     return dict(items)
+
+
+def _per_suite_policy(text: str) -> str | dict[str, str]:
+    """``SPEC`` (every suite) or ``libero_object=SPEC,libero_goal=SPEC2`` (a spec may hold '=' itself, as
+    ``expert:noise=0.1`` does: it is a mapping only when every item starts with a suite name and '=')."""
+    from vvlaps.sim.suites import SUITES
+
+    items = text.split(",")
+    if all(item.split("=", 1)[0] in SUITES and "=" in item for item in items):
+        return dict(item.split("=", 1) for item in items)
+    return text
 
 
 def _raise_interrupt(signum, frame) -> None:
@@ -159,6 +172,8 @@ def register(sub: argparse._SubParsersAction) -> None:
             )
         elif name == "value_head":
             g.add_argument("--value-head", help="value head DIR for every suite, or suite=DIR,suite=DIR")
+        elif name == "policy":
+            g.add_argument("--policy", help="a policy spec for every suite, or suite=SPEC,suite=SPEC")
         elif name in GRID_FLAGS:
             add_fields(g, GridConfig, [name], only_given=True)
     g.add_argument("--dry-run", action="store_true", help="print the cells and what is left to run, then stop")

@@ -48,7 +48,8 @@ class GridConfig:
 
     Attributes:
         name: the grid's label in reports and the progress view.
-        policy: a registry spec: ``compact`` (the shipped checkpoint), ``compact:DIR``, ``octo:PATH``, ``expert``.
+        policy: a registry spec: ``compact`` (the shipped checkpoint), ``compact:DIR``, ``octo:PATH``, ``expert``;
+            or a ``{suite: spec}`` mapping, one policy per suite (the paper's main table: each suite's bundle).
         conditions: any of ``vla``, ``vlaps``, ``vvlaps`` (the default three) and ``vvlaps-plus`` (V-VLAPS with the
             ``vvlaps-plus`` search preset).
         suites: LIBERO suites.
@@ -86,7 +87,7 @@ class GridConfig:
     """
 
     name: str = "grid"
-    policy: str = "compact"
+    policy: str | dict[str, str] = "compact"
     conditions: tuple[str, ...] = PAPER_CONDITIONS
     suites: tuple[str, ...] = ("libero_object",)
     tasks: TaskSelection = "all"
@@ -121,6 +122,8 @@ class GridConfig:
         set_(self, "budgets", tuple(_number(b, "budgets") for b in _as_list(self.budgets, "budgets")))
         set_(self, "seeds", tuple(_integer(s, "seeds") for s in _as_list(self.seeds, "seeds")))
         set_(self, "suite_tasks", dict(self.suite_tasks or {}))
+        if isinstance(self.policy, dict):
+            set_(self, "policy", {str(k): str(v) for k, v in self.policy.items()})
         set_(self, "search", _search_overrides(self.search))
         self._validate()
 
@@ -139,6 +142,11 @@ class GridConfig:
         for s in (*self.suites, *self.suite_tasks):
             need(s in SUITES, f"unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
         need(len(set(self.suites)) == len(self.suites), "a suite is listed twice")
+        if isinstance(self.policy, dict):
+            for s in self.policy:
+                need(s in SUITES, f"policy names an unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
+            missing = [s for s in self.suites if s not in self.policy]
+            need(not missing, f"policy has no entry for {', '.join(missing)}", "add one per suite, or give one spec")
         need(self.tree_images == 0 or self.trees, "tree_images needs trees", "add --trees (trees: true)")
         if PLANNED & set(self.conditions):
             need(bool(self.budgets), "planned conditions need at least one budget", "e.g. budgets: [600, 1800]")
@@ -160,6 +168,10 @@ class GridConfig:
             _check_selection(sel)
         for condition in (None, *self.conditions):  # a bad preset, range or combination fails here, in one line
             self.search_config(condition)
+
+    def policy_for(self, suite: str) -> str:
+        """The policy spec of ``suite``'s episodes."""
+        return self.policy[suite] if isinstance(self.policy, dict) else self.policy
 
     def search_config(self, condition: str | None = None) -> SearchConfig:
         """The MCTS config of ``condition``'s episodes (None: the grid's preset's), the overrides applied."""

@@ -36,11 +36,11 @@ _BIG_FILE = 256 << 20  # files above this are fingerprinted by size + mtime, not
 class RunSpec:
     """What every worker needs besides the episode's coordinates (small, picklable: it travels with each job)."""
 
-    policy: str
-    render: str
+    policies: tuple[tuple[str, str], ...]  # (suite, policy spec)
+    renders: tuple[tuple[str, str], ...]  # (suite, render mode)
     limits: str
     max_steps: int | None
-    library: str | None
+    libraries: tuple[tuple[str, str | None], ...]  # (suite, library path; None without planned conditions)
     search: str  # the SearchConfig as sorted JSON (a dict would make the frozen dataclass unhashable)
     condition_search: tuple[tuple[str, str], ...]  # (condition, JSON) for conditions with their own preset
     value_heads: tuple[tuple[str, str], ...]  # (suite, directory)
@@ -49,6 +49,15 @@ class RunSpec:
     config_hash: str
     trees: bool = False  # after config_hash: a default, for configs stored before trees could be recorded
     tree_images: int = 0
+
+    def policy(self, suite: str) -> str:
+        return dict(self.policies)[suite]
+
+    def render(self, suite: str) -> str:
+        return dict(self.renders)[suite]
+
+    def library(self, suite: str) -> str | None:
+        return dict(self.libraries)[suite]
 
     def value_head(self, suite: str) -> str:
         return dict(self.value_heads)[suite]
@@ -134,6 +143,49 @@ def _policy_fingerprint(spec: str, policy: Any) -> str:
 
 def resolve(cfg: GridConfig) -> dict[str, Any]:
     """Every default made concrete and checked (one-line errors before any episode starts)."""
+    from vvlaps.sim.suites import get_task, num_tasks, parse_ids
+
+    tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
+    inits: dict[str, list[int]] = {}
+    for s in cfg.suites:
+        n_init = min(get_task(s, t).num_init_states for t in tasks[s])
+        text = ",".join(map(str, cfg.init_states)) if isinstance(cfg.init_states, list) else str(cfg.init_states)
+        inits[s] = sorted(set(parse_ids(text, n_init, "init-state id")))
+    search_cfg = cfg.search_config()
+    search = search_cfg.to_json()
+    condition_search = {c: cfg.search_config(c).to_json() for c in cfg.conditions if c in CONDITION_PRESETS}
+    loaded: dict[str, Any] = {}  # one policy object per spec, shared by the suites that use it
+    inputs = {s: _suite_inputs(cfg, s, tasks[s], search_cfg, loaded) for s in cfg.suites}
+    settings: dict[str, dict[str, dict[str, Any]]] = {}
+    for c in cfg.conditions:
+        settings[c] = {}
+        for s in cfg.suites:
+            x = inputs[s]
+            st = {"policy": x["policy"]["fingerprint"], "render": x["render"], "limits": cfg.limits}
+            st["max_steps"] = cfg.max_steps
+            if c in PLANNED:  # the VLA's results do not depend on search, library or value head
+                st |= {"search": condition_search.get(c, search), "library": x["library"]["fingerprint"]}
+                st["search_workers"] = cfg.search_workers
+            if c in VALUED:
+                st["value_head"] = x["value_head"]["fingerprint"]
+            settings[c][s] = {"settings": st, "hash": config_hash(st)}
+    return {
+        "format": FORMAT,
+        "grid": cfg.what(),
+        "policies": {s: x["policy"] for s, x in inputs.items()},
+        "renders": {s: x["render"] for s, x in inputs.items()},
+        "tasks": tasks,
+        "init_states": inits,
+        "search": search,
+        "condition_search": condition_search,
+        "libraries": {s: x["library"] for s, x in inputs.items()},
+        "value_heads": {s: x["value_head"] for s, x in inputs.items() if x["value_head"]},
+        "settings": settings,
+    }
+
+
+def _suite_inputs(cfg: GridConfig, suite: str, tasks: list[int], search_cfg, loaded: dict[str, Any]) -> dict:
+    """One suite's policy (its spec, name, fingerprint), render mode, library and value head, each checked."""
     from vvlaps.policies.registry import (
         check_trained_for,
         default_library,
@@ -141,84 +193,44 @@ def resolve(cfg: GridConfig) -> dict[str, Any]:
         default_value_head,
         make_policy,
     )
-    from vvlaps.sim.suites import get_task, num_tasks
+    from vvlaps.sim.suites import get_task
 
-    tasks = {s: select_tasks(cfg.suite_tasks.get(s, cfg.tasks), num_tasks(s)) for s in cfg.suites}
-    inits: dict[str, list[int]] = {}
-    for s in cfg.suites:
-        from vvlaps.sim.suites import parse_ids
-
-        n_init = min(get_task(s, t).num_init_states for t in tasks[s])
-        text = ",".join(map(str, cfg.init_states)) if isinstance(cfg.init_states, list) else str(cfg.init_states)
-        inits[s] = sorted(set(parse_ids(text, n_init, "init-state id")))
-    first = get_task(cfg.suites[0], tasks[cfg.suites[0]][0])
-    policy = make_policy(cfg.policy, first)
-    for s in cfg.suites:  # every task of every suite, before any episode starts
-        check_trained_for(policy, s, tasks[s], cfg.allow_suite_mismatch)
-    planned = [c for c in cfg.conditions if c in PLANNED]
+    spec = cfg.policy_for(suite)
+    if spec not in loaded:
+        loaded[spec] = make_policy(spec, get_task(suite, tasks[0]))
+    policy = loaded[spec]
+    check_trained_for(policy, suite, tasks, cfg.allow_suite_mismatch)  # every task, before any episode starts
     valued = [c for c in cfg.conditions if c in VALUED]
     if valued and policy.readout_dim == 0:
         raise ConfigError(f"{policy.name} has no readout, so V-VLAPS has no value input", f"drop {', '.join(valued)}")
-    render = cfg.render or default_render_mode(policy)
-    search_cfg = cfg.search_config()
-    search = search_cfg.to_json()
-    condition_search = {c: cfg.search_config(c).to_json() for c in cfg.conditions if c in CONDITION_PRESETS}
-    library = lib_fp = None
-    if planned:
+    library = {"path": None, "fingerprint": None}
+    if any(c in PLANNED for c in cfg.conditions):
         from vvlaps.search.library import NAMED_LIBRARIES, ChunkLibrary, named_library_path
+        from vvlaps.search.mcts import check_fit
 
         name = cfg.library or default_library(policy)
         named = name in NAMED_LIBRARIES and not Path(name).exists()
-        library = str(named_library_path(name) if named else Path(name).resolve())
-        from vvlaps.search.mcts import check_fit
-
+        path = str(named_library_path(name) if named else Path(name).resolve())
         # A broken or misfit library, or value-guided options for VLAPS (no head), fail here, not in every worker.
-        check_fit(policy, ChunkLibrary.load(library), cfg=search_cfg if "vlaps" in cfg.conditions else None)
-        lib_fp = fingerprint(Path(library).with_suffix(".npy"))
-    value_heads: dict[str, dict[str, str]] = {}
+        check_fit(policy, ChunkLibrary.load(path), cfg=search_cfg if "vlaps" in cfg.conditions else None)
+        library = {"path": path, "fingerprint": fingerprint(Path(path).with_suffix(".npy"))}
+    head = None
     if valued:
         from vvlaps.value import load_value_head
 
-        for s in cfg.suites:
-            if isinstance(cfg.value_head, dict):
-                if s not in cfg.value_head:
-                    raise ConfigError(f"grid config: value_head has no entry for {s}", "add one per suite")
-                path = cfg.value_head[s]
-            else:
-                path = cfg.value_head or default_value_head(policy)
-            head = load_value_head(path)
-            if head.readout_dim != policy.readout_dim:
-                raise ConfigError(
-                    f"value head {path} reads {head.readout_dim}-d readouts, {policy.name} emits {policy.readout_dim}"
-                )
-            value_heads[s] = {"path": str(Path(path).resolve()), "fingerprint": fingerprint(path)}
-    pol = {"spec": cfg.policy, "name": policy.name, "fingerprint": _policy_fingerprint(cfg.policy, policy)}
-    base = {"policy": pol["fingerprint"], "render": render, "limits": cfg.limits, "max_steps": cfg.max_steps}
-    settings: dict[str, dict[str, dict[str, Any]]] = {}
-    for c in cfg.conditions:
-        settings[c] = {}
-        for s in cfg.suites:
-            st = dict(base)
-            if c in PLANNED:  # the VLA's results do not depend on search, library or value head
-                st |= {"search": condition_search.get(c, search), "library": lib_fp}
-                st["search_workers"] = cfg.search_workers
-            if c in VALUED:
-                st["value_head"] = value_heads[s]["fingerprint"]
-            settings[c][s] = {"settings": st, "hash": config_hash(st)}
-    resolved = {
-        "format": FORMAT,
-        "grid": cfg.what(),
-        "policy": {**pol, "readout_dim": policy.readout_dim},
-        "render": render,
-        "tasks": tasks,
-        "init_states": inits,
-        "search": search,
-        "condition_search": condition_search,
-        "library": {"path": library, "fingerprint": lib_fp},
-        "value_heads": value_heads,
-        "settings": settings,
-    }
-    return resolved
+        if isinstance(cfg.value_head, dict) and suite not in cfg.value_head:
+            raise ConfigError(f"grid config: value_head has no entry for {suite}", "add one per suite")
+        path = cfg.value_head.get(suite) if isinstance(cfg.value_head, dict) else cfg.value_head
+        path = path or default_value_head(policy)
+        if load_value_head(path).readout_dim != policy.readout_dim:
+            raise ConfigError(
+                f"value head {path} reads {load_value_head(path).readout_dim}-d readouts, {policy.name} emits "
+                f"{policy.readout_dim}"
+            )
+        head = {"path": str(Path(path).resolve()), "fingerprint": fingerprint(path)}
+    pol = {"spec": spec, "name": policy.name, "fingerprint": _policy_fingerprint(spec, policy)}
+    pol["readout_dim"] = policy.readout_dim
+    return {"policy": pol, "render": cfg.render or default_render_mode(policy), "library": library, "value_head": head}
 
 
 def resolved_hash(resolved: dict[str, Any]) -> str:
@@ -229,11 +241,11 @@ def expand(resolved: dict[str, Any]) -> list[EpisodeJob]:
     """The grid's episodes (`grid_episodes`' order: task by task), each with what a worker needs to run it."""
     g = resolved["grid"]
     spec = RunSpec(
-        policy=resolved["policy"]["spec"],
-        render=resolved["render"],
+        policies=tuple(sorted((s, p["spec"]) for s, p in resolved["policies"].items())),
+        renders=tuple(sorted(resolved["renders"].items())),
         limits=g["limits"],
         max_steps=g["max_steps"],
-        library=resolved["library"]["path"],
+        libraries=tuple(sorted((s, lib["path"]) for s, lib in resolved["libraries"].items())),
         search=json.dumps(resolved["search"], sort_keys=True),
         condition_search=tuple(
             sorted((c, json.dumps(s, sort_keys=True)) for c, s in resolved.get("condition_search", {}).items())

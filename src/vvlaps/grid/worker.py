@@ -38,10 +38,10 @@ def run_job(job: EpisodeJob, store: str | None = None, backend: str = "local", t
     pin_torch_threads(threads)
     started = time.time()
     spec = job.spec
-    where = (job.suite, job.task_id, spec.render, spec.limits, spec.max_steps)
+    where = (job.suite, job.task_id, spec.render(job.suite), spec.limits, spec.max_steps)
     fresh = not has_worker_simulator(*where)
     sim = worker_simulator(*where)
-    policy = worker_policy(spec.policy, sim.task)
+    policy = worker_policy(spec.policy(job.suite), sim.task)
     if fresh:
         # A new simulator builds its env at the first reset and its GL context at the first observation
         # (seconds). run_episode's clock starts before its reset, so without this warm-up the first VLA episode
@@ -64,7 +64,7 @@ def run_job(job: EpisodeJob, store: str | None = None, backend: str = "local", t
         res = run_planned_episode(
             sim,
             policy,
-            worker_library(spec.library),
+            worker_library(spec.library(job.suite)),
             job.init_state,
             float(job.budget_s),
             cfg,

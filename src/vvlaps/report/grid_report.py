@@ -39,6 +39,17 @@ from vvlaps.store import ResultStore, grid_episodes
 MAX_VIDEO_ROWS = 300
 
 
+def policy_label(resolved: dict) -> str:
+    """The config's policy spec, or ``suite: spec`` per suite when they differ (configs stored before per-suite
+    policies have one ``policy`` entry)."""
+    if "policy" in resolved:
+        return resolved["policy"]["spec"]
+    specs = {s: p["spec"] for s, p in resolved["policies"].items()}
+    if len(set(specs.values())) == 1:
+        return next(iter(specs.values()))
+    return "; ".join(f"{s}: {v}" for s, v in specs.items())
+
+
 def _short_rev(rev: str) -> str:
     """The first 12 hex digits, keeping the ``-dirty`` mark (uncommitted changes matter for provenance)."""
     return rev[:12] + ("-dirty" if rev.endswith("-dirty") else "")
@@ -323,7 +334,7 @@ def provenance_section(rows: list[dict[str, Any]], configs: list[dict[str, Any]]
             [
                 c["config_hash"],
                 c["name"],
-                c["resolved"]["policy"]["spec"],
+                policy_label(c["resolved"]),
                 g["search_preset"],
                 str(len(crs)),
                 ", ".join(sorted({_short_rev(r["git_revision"]) for r in crs})),
