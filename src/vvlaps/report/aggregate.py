@@ -34,11 +34,11 @@ def column_label(col: Column) -> str:
 
 
 def columns(rows: list[dict[str, Any]]) -> list[Column]:
-    """The columns every report table uses, in order: the conditions as `CONDITIONS` lists them (VLA, VLAPS,
-    V-VLAPS), each at every budget the rows have, budgets increasing; the VLA (no budget) is one column. The
-    tables put one suite (or task) per row against these columns."""
+    """The columns every report table uses, in the paper's order (its Table 1): the VLA (no budget) first, then
+    budget by budget, increasing, the conditions at that budget as `CONDITIONS` lists them (VLAPS, V-VLAPS,
+    V-VLAPS+). The tables put one suite (or task) per row against these columns."""
     cols = {(r["condition"], r["budget_s"]) for r in rows}
-    return sorted(cols, key=lambda c: (CONDITIONS.index(c[0]), -1.0 if c[1] is None else c[1]))
+    return sorted(cols, key=lambda c: (-1.0 if c[1] is None else c[1], CONDITIONS.index(c[0])))
 
 
 def suites_in(rows: list[dict[str, Any]]) -> list[str]:
