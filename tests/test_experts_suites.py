@@ -24,6 +24,7 @@ CASES = [
     ("libero_goal", 7, 0),  # turn the stove knob
     ("libero_goal", 5, 2),  # push the plate along an L-shaped path
     ("libero_10", 4, 0),  # two mugs (rim grasp clear of the handle) onto two plates
+    ("libero_90", 52, 0),  # libero_10's planner on a libero_90 task (one of the paper's 10 sampled)
 ]
 
 
@@ -48,6 +49,10 @@ def test_planners_cover_every_task():
         for task_id in range(10):
             skills = PLANNERS[suite](get_task(suite, task_id))
             assert skills and all(callable(s) for s in skills)
+    from vvlaps.grid.config import select_tasks
+
+    for task_id in select_tasks({"sample": 10, "seed": 0}, 90):  # the paper's libero_90 sample
+        assert PLANNERS["libero_90"](get_task("libero_90", task_id))
 
 
 def test_a_skill_has_a_handler_for_each_phase():

@@ -25,7 +25,13 @@ def plan_object(task: TaskSpec) -> list[Skill]:
 def _suite_planners() -> dict[str, Callable[[TaskSpec], list[Skill]]]:
     from vvlaps.policies.experts import suites
 
-    return {"libero_spatial": suites.plan_spatial, "libero_goal": suites.plan_goal, "libero_10": suites.plan_10}
+    # libero_90 has libero_10's scenes and predicates (one to three per task): libero_10's planner, unchanged.
+    return {
+        "libero_spatial": suites.plan_spatial,
+        "libero_goal": suites.plan_goal,
+        "libero_10": suites.plan_10,
+        "libero_90": suites.plan_10,
+    }
 
 
 PLANNERS: dict[str, Callable[[TaskSpec], list[Skill]]] = {"libero_object": plan_object, **_suite_planners()}
