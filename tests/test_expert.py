@@ -71,6 +71,8 @@ def test_noisy_expert_is_seeded(object_sim):
     assert all(r.success for r in runs)
 
 
-def test_no_expert_for_other_suites_yet():
-    with pytest.raises(ConfigError, match="no scripted expert for libero_90"):
-        ScriptedExpert(get_task("libero_90", 0))
+def test_no_expert_for_a_goal_without_a_skill():
+    with pytest.raises(
+        ConfigError, match=r"no scripted expert for libero_90/35: no skill for \('open', 'microwave_1'\)"
+    ):
+        ScriptedExpert(get_task("libero_90", 35))

@@ -63,7 +63,7 @@ def test_vlaps_episode_record_and_determinism(assets, tmp_path):
     d0 = ra["decision_stats"][0]
     for key in ("iterations", "nodes", "max_depth", "sim_steps", "time", "root_children", "timed_out"):
         assert key in d0
-    assert set(d0["time"]) == {"sim", "render", "policy", "value", "tree", "wall"}
+    assert set(d0["time"]) == {"sim", "render", "policy", "value", "tree", "wall", "cpu"}
     assert ra["config"]["search"]["iterations"] == 2, "the resolved search config, recorded with the result"
     assert ra["config"]["search"]["rollout_steps"] == 60, "the debug preset under the override"
     assert ra["wall_time_s"] < 8.0 * 1.05 + 1.0, "budget overshoot"

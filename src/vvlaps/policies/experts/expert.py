@@ -65,7 +65,10 @@ class ScriptedExpert:
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        self.skills = PLANNERS[self.task.suite](self.task)
+        try:
+            self.skills = PLANNERS[self.task.suite](self.task)
+        except ValueError as exc:  # a goal predicate no skill achieves (two of libero_90's tasks)
+            raise ConfigError(f"no scripted expert for {self.task.key}: {exc}", "choose another task") from None
         self.finished: list[Skill] = []  # skills done (or given up), kept for their retry counts
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
 
