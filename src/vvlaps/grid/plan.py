@@ -218,14 +218,16 @@ def _suite_inputs(cfg: GridConfig, suite: str, tasks: list[int], search_cfg, loa
     if valued:
         from vvlaps.value import load_value_head
 
-        if isinstance(cfg.value_head, dict) and suite not in cfg.value_head:
-            raise ConfigError(f"grid config: value_head has no entry for {suite}", "add one per suite")
-        path = cfg.value_head.get(suite) if isinstance(cfg.value_head, dict) else cfg.value_head
-        path = path or default_value_head(policy)
-        if load_value_head(path).readout_dim != policy.readout_dim:
+        if isinstance(cfg.value_head, dict):
+            if suite not in cfg.value_head:
+                raise ConfigError(f"grid config: value_head has no entry for {suite}", "add one per suite")
+            path = cfg.value_head[suite]
+        else:
+            path = cfg.value_head or default_value_head(policy)
+        readout_dim = load_value_head(path).readout_dim
+        if readout_dim != policy.readout_dim:
             raise ConfigError(
-                f"value head {path} reads {load_value_head(path).readout_dim}-d readouts, {policy.name} emits "
-                f"{policy.readout_dim}"
+                f"value head {path} reads {readout_dim}-d readouts, {policy.name} emits {policy.readout_dim}"
             )
         head = {"path": str(Path(path).resolve()), "fingerprint": fingerprint(path)}
     pol = {"spec": spec, "name": policy.name, "fingerprint": _policy_fingerprint(spec, policy)}

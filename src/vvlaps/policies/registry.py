@@ -77,8 +77,8 @@ def check_trained_for(policy: Policy, suite: str, tasks, allow: bool = False) ->
         return
     from vvlaps.sim.suites import suite_instructions
 
-    names = suite_instructions(suite)
-    unseen = [t for t in tasks if names[t] not in set(known)]
+    names, trained_on = suite_instructions(suite), set(known)
+    unseen = [t for t in tasks if names[t] not in trained_on]
     if unseen:
         t = unseen[0]
         trained = ", ".join(trained_suites(known)) or f"{len(known)} other instructions"
