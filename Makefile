@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.vvlaps-installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test test-fast lint bench assets install clean
+.PHONY: demo test test-fast lint bench assets install clean octo-selfcheck
 
 $(BIN)/python:
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "vvlaps needs Python >= 3.11; set PYTHON=python3.11")'
@@ -46,6 +46,12 @@ bench: $(STAMP)
 # Rebuild the shipped compact-VLA bundles from scratch (hours on 2 cores; see scripts/build_assets.sh).
 assets: $(STAMP)
 	PATH=$(CURDIR)/$(BIN):$$PATH ./scripts/build_assets.sh
+
+# The Octo adapter against the real Octo code, in the venv where Octo is installed as docs/octo.md says
+# (VENV=path/to/that/venv if it is not .venv). Not part of `make test`: CI has no Octo.
+OCTO_SELFCHECK_ARGS ?=
+octo-selfcheck:
+	$(BIN)/python scripts/octo_selfcheck.py $(OCTO_SELFCHECK_ARGS)
 
 clean:
 	rm -rf $(VENV) demo benchmarks/results

@@ -251,7 +251,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     assert cfg["resolved"]["tasks"] == {"libero_object": [0, 1]} and cfg["resolved"]["search"]["iterations"] == 20
     for r in rows:
         assert r["config_hash"] == cfg["config_hash"] and r["git_revision"] and r["host"] and r["seed"] == 0
-        assert "numpy" in r["packages"] and "platform" in r["machine"]
+        assert "numpy" in r["packages"] and "platform" in r["machine"] and r["machine"]["policy_warmup_s"] >= 0
         assert len(decode_actions(r["actions"])) <= r["steps"] <= 12
         assert Path(r["video"]).is_file()
         if r["condition"] != "vla":  # the budget is the search's, not the env build's (see grid/worker.py)

@@ -11,184 +11,33 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
 from PIL import Image
 
+from octo_checkpoints import (  # noqa: F401  (fixtures)
+    ARM_MEAN,
+    ARM_STD,
+    FAKE,
+    INSTRUCTION,
+    LIBERO_MASK,
+    STATS,
+    base_obs,
+    ckpt,
+    direct_outputs,
+    direct_readout,
+    fake_octo,
+    object_task,
+    policy,
+    random_obs,
+    write_checkpoint,
+)
 from test_errors import assert_one_line_error, vvlaps
 from vvlaps.errors import ConfigError
 from vvlaps.policies.base import Policy
 from vvlaps.sim.suites import get_task
 from vvlaps.sim.types import AGENTVIEW, WRIST, CameraSpec
-
-FAKE = Path(__file__).resolve().parent / "fake_octo"
-INSTRUCTION = "pick up the alphabet soup and place it in the basket"
-ARM_MEAN = [0.05, 0.1, -0.1, 0.0, 0.01, -0.02]
-ARM_STD = [0.3, 0.35, 0.4, 0.05, 0.06, 0.08]
-LIBERO_MASK = [True] * 6 + [False]  # octo/data/oxe: EEF datasets leave the gripper un-normalised
-
-
-def action_stats(mean, std, mask=LIBERO_MASK):
-    return {
-        "action": {"mean": mean, "std": std, "mask": mask, "max": [1.0] * 7, "min": [-1.0] * 7},
-        "proprio": {"mean": [0.0] * 8, "std": [1.0] * 8},
-        "num_transitions": 1000,
-        "num_trajectories": 50,
-    }
-
-
-STATS = {
-    "libero_object_no_noops": action_stats([*ARM_MEAN, 0.5], [*ARM_STD, 0.49]),
-    "libero_spatial_no_noops": action_stats([0.0] * 7, [0.5] * 7),
-    # Identity statistics (same mask), to see the head's normalised output through the same model.
-    "identity": action_stats([0.0] * 7, [1.0] * 7),
-    # Un-normalises the gripper too (mask all True), as g -> 1 - g.
-    "flip_gripper": action_stats([0.0] * 6 + [1.0], [1.0] * 6 + [-1.0], [True] * 7),
-}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def fake_octo():
-    """Put the fake `octo` on sys.path for this module only."""
-    sys.path.insert(0, str(FAKE))
-    import octo.model.octo_model
-
-    yield octo.model.octo_model
-    sys.path.remove(str(FAKE))
-    for name in [m for m in sys.modules if m == "octo" or m.startswith("octo.")]:
-        del sys.modules[name]
-
-
-def octo_config(sizes: dict[str, int], window: int, readouts: int) -> dict:
-    """An Octo 1.5-style finetune config.json (the fields the fake and the adapter read)."""
-    tokenizers = {
-        name: {
-            "module": "octo.model.components.tokenizers",
-            "name": "ImageTokenizer",
-            "args": [],
-            "kwargs": {"obs_stack_keys": [f"image_{name}"], "task_stack_keys": []},
-        }
-        for name in sizes
-    }
-    return {
-        "model": {
-            "observation_tokenizers": tokenizers,
-            "task_tokenizers": {
-                "language": {
-                    "module": "octo.model.components.tokenizers",
-                    "name": "LanguageTokenizer",
-                    "args": [],
-                    "kwargs": {"encoder": "t5-base"},
-                }
-            },
-            "heads": {
-                "action": {
-                    "module": "octo.model.components.action_heads",
-                    "name": "DiffusionActionHead",
-                    "args": [],
-                    "kwargs": {
-                        "readout_key": "readout_action",
-                        "use_map": False,
-                        "action_horizon": 4,
-                        "action_dim": 7,
-                        "diffusion_steps": 5,
-                    },
-                }
-            },
-            "readouts": {"action": readouts},
-            "token_embedding_size": 32,
-            "max_horizon": 10,
-            "transformer_kwargs": {},
-            "repeat_task_tokens": True,
-        },
-        "text_processor": {
-            "module": "octo.data.utils.text_processing",
-            "name": "HFTokenizer",
-            "args": [],
-            "kwargs": {
-                "tokenizer_name": "t5-base",
-                "encode_with_model": False,
-                "tokenizer_kwargs": {"max_length": 16, "padding": "max_length"},
-            },
-        },
-        "window_size": window,
-    }
-
-
-def write_checkpoint(path: Path, *, sizes=None, window=1, readouts=2, stats=None, steps=(100, 200)) -> Path:
-    """A checkpoint folder in Octo's layout, written by the fake's own from_config + save_pretrained."""
-    from octo.data.utils.text_processing import HFTokenizer
-    from octo.model.octo_model import OctoModel
-
-    sizes = sizes or {"primary": 256, "wrist": 128}
-    config = octo_config(sizes, window, readouts)
-    text = HFTokenizer(**config["text_processor"]["kwargs"])
-    obs = {f"image_{k}": np.zeros((1, window, s, s, 3), np.uint8) for k, s in sizes.items()}
-    obs["timestep"] = np.zeros((1, window), np.int32)
-    obs["pad_mask_dict"] = {k: np.ones((1, window), bool) for k in [*obs]}
-    obs["timestep_pad_mask"] = np.ones((1, window), bool)
-    example = {
-        "observation": obs,
-        "task": {
-            "language_instruction": text.encode([""]),
-            "pad_mask_dict": {"language_instruction": np.ones(1, bool)},
-        },
-    }
-    for step in steps:
-        model = OctoModel.from_config(
-            config, example, text, rng=jax.random.PRNGKey(step), dataset_statistics=STATS if stats is None else stats
-        )
-        model.save_pretrained(step, str(path))
-    return path
-
-
-@pytest.fixture(scope="module")
-def ckpt(tmp_path_factory) -> Path:
-    return write_checkpoint(tmp_path_factory.mktemp("octo") / "libero_finetune")
-
-
-@pytest.fixture(scope="module")
-def object_task():
-    return get_task("libero_object", 0)
-
-
-@pytest.fixture(scope="module")
-def policy(ckpt, object_task):
-    from vvlaps.policies.octo import make_octo_policy
-
-    return make_octo_policy(str(ckpt), object_task, seed=0)
-
-
-@pytest.fixture(scope="module")
-def base_obs(object_sim, policy):
-    """A real observation from the real simulator, rendered at the sizes the policy declares."""
-    object_sim.reset(0)
-    return object_sim.observe(policy.cameras)
-
-
-def random_obs(base, seed: int, sizes=None):
-    rng = np.random.default_rng(seed)
-    sizes = sizes or {AGENTVIEW: (256, 256), WRIST: (128, 128)}
-    images = {cam: rng.integers(0, 256, (*hw, 3), dtype=np.uint8) for cam, hw in sizes.items()}
-    return dataclasses.replace(base, images=images)
-
-
-def direct_outputs(model, images: dict[str, np.ndarray], window: int = 1) -> dict:
-    """Run the (fake) Octo transformer ourselves on Octo-keyed uint8[B, h, w, 3] images: the reference."""
-    batch = next(iter(images.values())).shape[0]
-    obs = {k: np.repeat(v[:, None], window, axis=1) for k, v in images.items()}
-    obs["timestep_pad_mask"] = np.tile([False] * (window - 1) + [True], (batch, 1))
-    obs["pad_mask_dict"] = {k: np.ones((batch, window), bool) for k in images}
-    tasks = model.create_tasks(texts=[INSTRUCTION] * batch)
-    return model.run_transformer(obs, tasks, obs["timestep_pad_mask"], train=False)
-
-
-def direct_readout(model, images, window=1) -> np.ndarray:
-    return np.asarray(direct_outputs(model, images, window)["readout_action"].tokens[:, -1].mean(axis=-2))
-
 
 # ------------------------------------------------------------------------------------------- attributes, cameras
 
@@ -196,7 +45,12 @@ def direct_readout(model, images, window=1) -> np.ndarray:
 @pytest.mark.slow
 def test_policy_attributes_and_cameras(policy, ckpt):
     assert isinstance(policy, Policy)
-    assert policy.cameras == (CameraSpec(AGENTVIEW, 256, 256), CameraSpec(WRIST, 128, 128))
+    # Rendered at the fine-tuning data's 256² (both cameras), fed at the model's input sizes.
+    assert policy.cameras == (CameraSpec(AGENTVIEW, 256, 256), CameraSpec(WRIST, 256, 256))
+    assert policy.spec.images == (
+        ("image_primary", CameraSpec(AGENTVIEW, 256, 256)),
+        ("image_wrist", CameraSpec(WRIST, 128, 128)),
+    )
     assert (policy.chunk_len, policy.readout_dim, policy.privileged) == (4, 32, False)
     assert policy.name == f"octo:{ckpt.name}@200"  # the latest step, pinned
     assert policy.stats_key == "libero_object_no_noops"
@@ -209,7 +63,8 @@ def test_cameras_and_window_follow_the_example_batch(tmp_path, base_obs, object_
 
     path = write_checkpoint(tmp_path / "primary_only", sizes={"primary": 224}, window=2, steps=(5,))
     p = make_octo_policy(str(path), object_task)
-    assert p.cameras == (CameraSpec(AGENTVIEW, 224, 224),) and p.spec.window == 2
+    assert p.cameras == (CameraSpec(AGENTVIEW, 256, 256),) and p.spec.window == 2
+    assert make_octo_policy(f"{path},render=model", object_task).cameras == (CameraSpec(AGENTVIEW, 224, 224),)
     obs = dataclasses.replace(base_obs, images={AGENTVIEW: base_obs.images[AGENTVIEW][:224, :224].copy()})
     out = p.act([obs], INSTRUCTION)  # no wrist image needed, none fed
     assert out.chunks.shape == (1, 4, 7) and out.readouts.shape == (1, 32)
@@ -228,7 +83,7 @@ def test_cameras_and_window_follow_the_example_batch(tmp_path, base_obs, object_
 def test_real_simulator_renders_the_declared_sizes_and_steps_the_chunk(object_sim, policy, object_task):
     object_sim.reset(0)
     obs = object_sim.observe(policy.cameras)
-    assert obs.images[AGENTVIEW].shape == (256, 256, 3) and obs.images[WRIST].shape == (128, 128, 3)
+    assert obs.images[AGENTVIEW].shape == (256, 256, 3) and obs.images[WRIST].shape == (256, 256, 3)
     out = policy.act([obs], object_task.instruction)
     assert out.chunks.dtype == np.float32 and out.chunks.shape == (1, 4, 7)
     assert out.readouts.dtype == np.float32 and out.readouts.shape == (1, 32)
@@ -250,11 +105,13 @@ def test_images_are_fed_as_given_and_not_rotated_again(policy, base_obs):
 
 
 @pytest.mark.sim
-def test_images_of_other_sizes_are_resized_with_lanczos(policy, base_obs, fake_octo):
+def test_images_of_other_sizes_are_resized_with_tf_lanczos(policy, base_obs, fake_octo):
+    from vvlaps.policies.octo.images import resize_lanczos3
+
     obs = random_obs(base_obs, 2, sizes={AGENTVIEW: (256, 256), WRIST: (256, 256)})  # wrist rendered at 256
     got = policy.act([obs], INSTRUCTION).readouts
     wrist = Image.fromarray(obs.images[WRIST])
-    lanczos = np.asarray(wrist.resize((128, 128), Image.Resampling.LANCZOS))
+    lanczos = resize_lanczos3(obs.images[WRIST], 128, 128)
     nearest = np.asarray(wrist.resize((128, 128), Image.Resampling.NEAREST))
     primary = obs.images[AGENTVIEW][None]
     np.testing.assert_allclose(
@@ -287,7 +144,7 @@ def test_unnormalize_applies_mean_std_only_where_masked():
 
     a = np.arange(16, dtype=np.float32).reshape(2, 8) / 10  # the head may emit padded dims: sliced to 7
     mean, std = np.arange(7, dtype=np.float32), np.full(7, 2.0, np.float32)
-    out = np.asarray(unnormalize(a, mean, std, np.array(LIBERO_MASK)))
+    out = np.asarray(unnormalize(a, {"mean": mean, "std": std, "mask": np.array(LIBERO_MASK)}))
     assert out.shape == (2, 7)
     np.testing.assert_allclose(out[:, :6], a[:, :6] * 2.0 + mean[:6], rtol=1e-6)
     np.testing.assert_array_equal(out[:, 6], a[:, 6])
@@ -403,8 +260,12 @@ def test_checkpoint_spec_and_path_errors(ckpt, tmp_path, object_task, policy):
         "/does/not/exist": "Octo checkpoint /does/not/exist does not exist",
         str(tmp_path): "is not an Octo checkpoint: it has no config.json",
         f"{ckpt}@300": "has no step 300; available steps: 100, 200",
-        f"{ckpt}@latest": "bad Octo checkpoint step 'latest'",
+        f"{ckpt}@latest": "a step is written @STEP with an integer",  # read literally: no such folder
         f"{ckpt},temperature=0": "bad octo policy option 'temperature=0'",
+        f"{ckpt},jpeg=0": "bad octo policy option jpeg=0",
+        f"{ckpt},jpeg=101": "bad JPEG quality 101",
+        f"{ckpt},render=big": "bad octo policy option render=big",
+        f"{ckpt},norm=minmax": "bad Octo normalisation 'minmax'",
         "": "the octo policy needs a checkpoint",
         "hf://rail-berkeley/octo-base-1.5@300000": "cannot load a chosen step from hf://",
         "hf://rail-berkeley/octo-base-1.5": "HF_HUB_OFFLINE=1",  # Octo's own load failed (no hub): wrapped

@@ -23,6 +23,7 @@ import numpy as np
 from vvlaps.data.config import CollectConfig
 from vvlaps.errors import ConfigError
 from vvlaps.io import atomic_path
+from vvlaps.policies.base import warm_up
 from vvlaps.policies.wrappers import NoisyPolicy
 from vvlaps.progress import JobProgress
 from vvlaps.runtime.rollout import Decision, Start, rollout
@@ -64,6 +65,7 @@ def run_rollout(job: RolloutJob) -> bool:
         readouts.append(d.output.readouts[0])
         env_steps.append(d.episode_step)
 
+    warm_up(actor)  # compile before the episode, as every runner does
     run = rollout(sim, actor, Start(job.init_state), on_decision=record)
     actions = np.concatenate(run.executed) if run.executed else np.zeros((0, 7))
     with atomic_path(Path(job.parts) / _name(job)) as tmp:

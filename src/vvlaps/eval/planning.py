@@ -11,7 +11,7 @@ import numpy as np
 
 from vvlaps.eval.runner import DecisionRecord, EpisodeResult
 from vvlaps.eval.video import VideoRecorder
-from vvlaps.policies.base import PolicyOutput
+from vvlaps.policies.base import PolicyOutput, warm_up
 from vvlaps.runtime.rollout import Decision, rollout
 from vvlaps.runtime.workers import driver_threads, pin_torch_threads
 from vvlaps.search.cache import SearchCaches
@@ -118,6 +118,14 @@ def executed_subtree(tree: Tree, reached: SimState) -> Tree | None:
     return None
 
 
+def policy_batch_sizes(cfg: SearchConfig, workers: int) -> tuple[int, ...]:
+    """Every batch size a search can send the policy: one policy call gathers the requests of all in-flight
+    iterations (one per worker), each asking for one state, or for all of a node's candidates with
+    ``expansion=all`` (`search.scheduler`)."""
+    per_iteration = cfg.num_candidates if cfg.expansion == "all" else 1
+    return tuple(range(1, max(1, workers) * per_iteration + 1))
+
+
 def run_planned_episode(
     sim,
     policy,
@@ -157,6 +165,7 @@ def run_planned_episode(
         policy.reset(seed)  # a stochastic policy's episode must not depend on what it did before
     pool.warm_up(sim.snapshot(), policy.cameras)
     sim.observe(policy.cameras)
+    warmup_s = warm_up(policy, policy_batch_sizes(cfg, getattr(pool, "size", workers)))
     t0 = time.perf_counter()
     agent = SearchAgent(sim, policy, mcts, deadline=t0 + budget_s, keep_searches=trees is not None)
     if video is not None:
@@ -191,4 +200,5 @@ def run_planned_episode(
         root_level_timeout=bool(not sim.success and timed_out and (not decisions or 0 in agent.budget_cut)),
         decision_stats=decisions,
         reset_seed=reset_seed,
+        warmup_s=round(warmup_s, 3),
     )

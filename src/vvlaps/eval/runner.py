@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from vvlaps.eval.video import VideoRecorder
-from vvlaps.policies.base import Policy
+from vvlaps.policies.base import Policy, warm_up
 from vvlaps.provenance import config_hash, provenance
 from vvlaps.runtime.rollout import Start, rollout
 from vvlaps.search.stats import SearchStats
@@ -66,6 +66,7 @@ class EpisodeResult:
     timed_out: bool = False  # the wall budget ran out before the episode ended
     root_level_timeout: bool = False  # failed, and the budget ran out inside the first search
     reset_seed: int | None = None  # set when the episode started from a seeded random reset (init_state is -1)
+    warmup_s: float = 0.0  # the policy's warm-up (compilation) before the clock started; not in wall_time_s
     decision_stats: list[DecisionRecord] = field(default_factory=list)
     config: dict[str, Any] = field(default_factory=dict)
     config_hash: str = ""
@@ -102,6 +103,9 @@ class EpisodeResult:
     ) -> EpisodeResult:
         """The record of the episode ``sim`` has just finished (started at ``t0``, a perf_counter value)."""
         config = dict(config or {})
+        settings = getattr(policy, "settings", None)
+        if settings:  # how the policy prepared its inputs (e.g. Octo's render size, resize, JPEG, normalisation)
+            config.setdefault("policy_settings", settings)
         return cls(
             suite=sim.task.suite,
             task_id=sim.task.task_id,
@@ -139,8 +143,18 @@ def run_episode(
     With ``video`` each action is stepped singly so that every control step gives a frame; the physics is the
     same as stepping the chunk at once.
     """
+    warmup_s = warm_up(policy, (1,))
     t0 = time.perf_counter()
     run = rollout(sim, policy, Start(init_state, reset_seed, policy_seed=seed), video=video)
     return EpisodeResult.of(
-        sim, policy, init_state, seed, t0, run.decisions, run.action_list(), config, reset_seed=reset_seed
+        sim,
+        policy,
+        init_state,
+        seed,
+        t0,
+        run.decisions,
+        run.action_list(),
+        config,
+        reset_seed=reset_seed,
+        warmup_s=round(warmup_s, 3),
     )

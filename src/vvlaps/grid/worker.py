@@ -114,8 +114,9 @@ def make_record(
         "actions_hash": digest,
         "video": video,
         "git_revision": prov["git_revision"],
-        "packages": json.dumps(prov["packages"], sort_keys=True),
-        "machine": json.dumps(prov["machine"], sort_keys=True),
+        "packages": json.dumps({**prov["packages"], **prov.get("octo_stack", {})}, sort_keys=True),
+        # The policy's warm-up (compilation) before this episode's clock, beside the process's thread settings.
+        "machine": json.dumps({**prov["machine"], "policy_warmup_s": res["warmup_s"]}, sort_keys=True),
         "host": socket.gethostname(),
         "backend": backend,
         "started_at": started,

@@ -43,6 +43,9 @@ class Policy(Protocol):
         readout_dim: D (0 when the policy has no readout).
         cameras: the cameras (and resolutions) the policy looks through; empty for privileged experts.
         privileged: whether the policy reads `Observation.scene` instead of images.
+
+    Optional: ``settings``, a JSON-ready dict of how inputs are prepared (recorded in every result's config),
+    and ``reset(seed)``, called at each episode start.
     """
 
     name: str
@@ -52,3 +55,16 @@ class Policy(Protocol):
     privileged: bool
 
     def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput: ...
+
+    def warmup(self, batch_sizes: Sequence[int]) -> float:
+        """Prepare for calls of these batch sizes (e.g. compile them) and return the seconds spent.
+
+        Runners call it before any clock starts, so no budget pays for compilation; 0 for eager policies.
+        """
+        ...
+
+
+def warm_up(policy: object, batch_sizes: Sequence[int] = (1,)) -> float:
+    """``policy.warmup(batch_sizes)`` in seconds; 0 for a policy written before `Policy` had ``warmup``."""
+    warmup = getattr(policy, "warmup", None)
+    return float(warmup(tuple(int(n) for n in batch_sizes))) if warmup is not None else 0.0

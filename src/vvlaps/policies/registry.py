@@ -14,7 +14,7 @@ KINDS = (
     "compact (the shipped checkpoint)",
     "compact:NAME (a shipped one)",
     "compact:DIR",
-    "octo:PATH[@STEP]",
+    "octo:PATH[@STEP][,stats=KEY][,norm=normal|bounds][,render=N|model][,jpeg=Q]",
 )
 
 

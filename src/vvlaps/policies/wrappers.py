@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from vvlaps.policies.base import Policy, PolicyOutput
+from vvlaps.policies.base import Policy, PolicyOutput, warm_up
 from vvlaps.sim.types import Observation
 
 ARM_DIMS = 6  # OSC delta position + rotation; the gripper (the 7th) is never perturbed
@@ -36,6 +36,7 @@ class NoisyPolicy:
         self.readout_dim = policy.readout_dim
         self.cameras = policy.cameras
         self.privileged = policy.privileged
+        self.settings = getattr(policy, "settings", None)
         self.rng = np.random.default_rng(seed)
 
     def reset(self, seed: int | None = None) -> None:
@@ -43,6 +44,9 @@ class NoisyPolicy:
         if inner is not None:
             inner(seed)
         self.rng = np.random.default_rng(self.seed)
+
+    def warmup(self, batch_sizes: Sequence[int] = (1,)) -> float:
+        return warm_up(self.policy, batch_sizes)
 
     def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput:
         out = self.policy.act(observations, instruction)

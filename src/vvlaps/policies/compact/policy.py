@@ -62,6 +62,10 @@ class CompactPolicy:
     def text_embedding(self, instruction: str) -> np.ndarray:
         return text_encoder.encode([instruction], known=self._known)[0]
 
+    def warmup(self, batch_sizes: Sequence[int] = (1,)) -> float:
+        """Nothing to compile: torch runs eagerly."""
+        return 0.0
+
     @torch.no_grad()
     def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput:
         if not observations:

@@ -84,6 +84,10 @@ class ScriptedExpert:
                 return f"{type(s).__name__}:{s.phase}"
         return "done"
 
+    def warmup(self, batch_sizes: Sequence[int] = (1,)) -> float:
+        """A script compiles nothing."""
+        return 0.0
+
     def act(self, observations: Sequence[Observation], instruction: str = "") -> PolicyOutput:
         if len(observations) != 1:
             raise ConfigError("a scripted expert acts in one episode at a time", "call act() with one observation")

@@ -17,14 +17,19 @@ import jax
 import jax.numpy as jnp
 
 
-def unnormalize(actions: Any, mean: Any, std: Any, mask: Any) -> Any:
-    """Octo's NORMAL un-normalisation, exactly as `sample_actions` does it.
+def unnormalize(actions: Any, stats: dict[str, Any], normalization: str = "normal") -> Any:
+    """Octo's ``normal`` or ``bounds`` un-normalisation, with the same float operations as `sample_actions`.
 
     The head may emit padded action dims, so slice to the statistics' length first; dims whose ``mask`` is False
     (the LIBERO gripper) were never normalised in training and stay as they are.
     """
+    mask = stats["mask"]
     actions = actions[..., : mask.shape[-1]]
-    return jnp.where(mask, actions * std + mean, actions)
+    if normalization == "normal":
+        return jnp.where(mask, (actions * stats["std"]) + stats["mean"], actions)
+    if normalization == "bounds":
+        return jnp.where(mask, (actions + 1) * (stats["p99"] - stats["p01"]) / 2 + stats["p01"], actions)
+    raise ValueError(f"unknown normalization {normalization!r}")
 
 
 def row_keys(base_key: jax.Array, digests: jax.Array) -> jax.Array:
@@ -36,7 +41,7 @@ def row_keys(base_key: jax.Array, digests: jax.Array) -> jax.Array:
     return jax.vmap(lambda d: jax.random.fold_in(jax.random.fold_in(base_key, d[0]), d[1]))(digests)
 
 
-@partial(jax.jit, static_argnames=("readout_key", "head_name"))
+@partial(jax.jit, static_argnames=("readout_key", "head_name", "normalization"))
 def chunks_and_readouts(
     model: Any,
     observations: dict[str, Any],
@@ -47,6 +52,7 @@ def chunks_and_readouts(
     *,
     readout_key: str = "readout_action",
     head_name: str = "action",
+    normalization: str = "normal",
 ) -> tuple[jax.Array, jax.Array]:
     """Sample one action chunk per row and read out the embedding the head was conditioned on.
 
@@ -55,11 +61,13 @@ def chunks_and_readouts(
             over it would bake ~200M parameters into the compiled program as constants.
         observations: Octo's observation dict, every leaf (B, W, ...), with ``timestep_pad_mask`` (B, W).
         tasks: `create_tasks` output tiled to B rows.
-        stats: ``mean``/``std`` float32[A], ``mask`` bool[A] of the chosen dataset's action statistics.
+        stats: the chosen dataset's action statistics: ``mean``/``std`` (normal) or ``p01``/``p99`` (bounds)
+            float32[A], and ``mask`` bool[A].
         base_key: the policy's seed key.
         digests: uint32[B, 2], a digest of each row's inputs (see `row_keys`).
         readout_key: the head's readout group (``heads.action.kwargs.readout_key`` in the checkpoint config).
         head_name: which head samples the actions.
+        normalization: how training normalised the actions (``normal`` | ``bounds``).
 
     Returns:
         actions float32[B, H, A] (un-normalised, gripper still in Octo's [0, 1] convention) and readouts
@@ -69,7 +77,7 @@ def chunks_and_readouts(
     # The readout group is (B, W, n_readout, D); the head mean-pools over the readout tokens (use_map=False in
     # every released head) and predicts from the last window step, so this is exactly its conditioning vector.
     readouts = outs[readout_key].tokens[:, -1].mean(axis=-2)
-    action_dim = stats["mean"].shape[-1]
+    action_dim = stats["mask"].shape[-1]
 
     def one_row(row_outs: dict[str, Any], key: jax.Array) -> jax.Array:
         # Octo's diffusion head draws its noise with shape (B, W, H*A) from one key, so a row's sample would
@@ -83,5 +91,5 @@ def chunks_and_readouts(
         return actions[0]
 
     actions = jax.vmap(one_row)(outs, row_keys(base_key, digests))
-    actions = unnormalize(actions, stats["mean"], stats["std"], stats["mask"])
+    actions = unnormalize(actions, stats, normalization)
     return actions.astype(jnp.float32), readouts.astype(jnp.float32)

@@ -12,13 +12,15 @@ from pathlib import Path
 from typing import Any
 
 from vvlaps.errors import ConfigError, VvlapsError
+from vvlaps.policies.octo.images import DATASET_IMAGE_SIZE
 
 INSTALL_HINT = (
     "Octo is not on PyPI (PyPI's 'octo' is an unrelated project): install it from its git source with the pinned "
     "jax/flax/tensorflow set, as docs/octo.md describes"
 )
 CHECKPOINT_FILES = ("config.json", "example_batch.msgpack", "dataset_statistics.json")
-OPTIONS = ("stats",)
+OPTIONS = ("stats", "norm", "render", "jpeg")
+SPEC_FORM = "octo:PATH[@STEP][,stats=KEY][,norm=normal|bounds][,render=N|model][,jpeg=Q]"
 
 
 class OctoUnavailableError(VvlapsError, ImportError):
@@ -33,32 +35,65 @@ class OctoSpec:
         path: a local checkpoint folder, or a ``gs://`` / ``hf://`` location Octo loads itself.
         step: the orbax step to load; None = the latest.
         stats_key: the dataset-statistics key to un-normalise with; None = chosen by suite.
+        normalization: ``normal`` | ``bounds``; None = read from the checkpoint's configs.
+        render_size: the square size cameras are rendered at (default: the fine-tuning data's 256);
+            None (``render=model``) renders at the model's input size.
+        jpeg_quality: JPEG round trip of every rendered image at this quality; None = off.
     """
 
     path: str
     step: int | None = None
     stats_key: str | None = None
+    normalization: str | None = None
+    render_size: int | None = DATASET_IMAGE_SIZE
+    jpeg_quality: int | None = None
 
 
 def parse_spec(rest: str) -> OctoSpec:
-    """``PATH[@STEP][,stats=KEY]`` -> `OctoSpec` (a path containing ``@`` or ``,`` is read literally unless
-    what follows looks like a step or an option)."""
+    """``PATH[@STEP][,OPTION=VALUE...]`` -> `OctoSpec` (see `SPEC_FORM`).
+
+    A path is read literally: a final ``@`` followed by digits is the step, unless the whole text names an
+    existing folder (``/ckpts/run@2025``); ``@`` followed by anything else is part of the path
+    (``/ckpts/run@2025-06-21``).
+    """
     head, *opts = rest.split(",")
     options = {}
     for item in opts:
         k, eq, v = item.partition("=")
         if not eq or k.strip() not in OPTIONS:
-            raise ConfigError(f"bad octo policy option '{item}'", "write octo:PATH[@STEP][,stats=KEY]")
+            raise ConfigError(f"bad octo policy option '{item}'", f"write {SPEC_FORM}")
         options[k.strip()] = v.strip()
     path, step = head.strip(), None
-    m = re.fullmatch(r"(.+)@([^/@]*)", path)
-    if m:
-        if not m.group(2).isdigit():
-            raise ConfigError(f"bad Octo checkpoint step '{m.group(2)}'", "write octo:PATH@STEP with an integer step")
+    m = re.fullmatch(r"(.+)@(\d+)", path)
+    literal = "://" not in path and Path(path).expanduser().is_dir()
+    if m and not literal:
         path, step = m.group(1), int(m.group(2))
     if not path:
         raise ConfigError("the octo policy needs a checkpoint", "write --policy octo:PATH[@STEP]")
-    return OctoSpec(path=path, step=step, stats_key=options.get("stats") or None)
+    return OctoSpec(
+        path=path,
+        step=step,
+        stats_key=options.get("stats") or None,
+        normalization=options.get("norm") or None,
+        render_size=_render_option(options.get("render")),
+        jpeg_quality=_int_option("jpeg", options.get("jpeg"), "jpeg=Q with 1 <= Q <= 100"),
+    )
+
+
+def _render_option(value: str | None) -> int | None:
+    if value is None:
+        return DATASET_IMAGE_SIZE
+    if value == "model":
+        return None
+    return _int_option("render", value, "render=N (pixels, e.g. 256) or render=model")
+
+
+def _int_option(name: str, value: str | None, form: str) -> int | None:
+    if value is None:
+        return None
+    if not value.isdigit() or int(value) < 1:
+        raise ConfigError(f"bad octo policy option {name}={value}", f"write {form}")
+    return int(value)
 
 
 def import_octo() -> Any:
@@ -98,9 +133,10 @@ def resolve_checkpoint(spec: OctoSpec) -> tuple[str, int | None]:
         return spec.path, spec.step
     root = Path(spec.path).expanduser()
     if not root.exists():
+        step_hint = "; a step is written @STEP with an integer" if "@" in spec.path else ""
         raise ConfigError(
             f"Octo checkpoint {spec.path} does not exist",
-            "pass the folder that holds config.json, dataset_statistics.json and the numbered step folders",
+            f"pass the folder that holds config.json, dataset_statistics.json and the numbered step folders{step_hint}",
         )
     if not root.is_dir():
         raise ConfigError(f"Octo checkpoint {spec.path} is not a folder", "pass the checkpoint folder")

@@ -10,7 +10,9 @@ import numpy as np
 
 from vvlaps.errors import ConfigError
 from vvlaps.policies.base import PolicyOutput
+from vvlaps.policies.octo import normalization as normalization_lib
 from vvlaps.policies.octo import processing
+from vvlaps.policies.octo.images import DATASET_IMAGE_SIZE
 from vvlaps.sim.types import CameraSpec, Observation
 
 # Every new batch shape recompiles (~10 s on CPU, measured; docs/octo.md), so batches are padded up to one of a
@@ -28,11 +30,15 @@ class OctoPolicy:
 
     Args:
         model: a loaded `octo.model.octo_model.OctoModel`.
-        suite: the LIBERO suite, which picks the action statistics (`processing.STATS_KEYS`).
+        suite: the LIBERO suite, which picks the action statistics (`normalization.STATS_KEYS`).
         stats_key: use these dataset statistics instead of the suite's.
         seed: seeds the diffusion noise; `reset(seed)` changes it.
         buckets: batch sizes to pad to (each compiles once, on first use or in `warmup`).
         name: the id recorded with results.
+        folder: the checkpoint folder, where ``finetune_config.json`` says how actions were normalised.
+        normalization: ``normal`` | ``bounds``, overriding what the configs say.
+        render_size: the square size cameras are rendered at (the fine-tuning data's 256); None = the model's.
+        jpeg_quality: JPEG round trip of every rendered image (the stored data were JPEGs); None = off.
     """
 
     privileged = False
@@ -48,6 +54,10 @@ class OctoPolicy:
         seed: int = 0,
         buckets: Sequence[int] = DEFAULT_BUCKETS,
         name: str = "octo",
+        folder: str | None = None,
+        normalization: str | None = None,
+        render_size: int | None = DATASET_IMAGE_SIZE,
+        jpeg_quality: int | None = None,
     ) -> None:
         import jax  # present: Octo depends on it
 
@@ -60,16 +70,27 @@ class OctoPolicy:
         self.model = model
         self.name = name
         processing.check_tokenizers(model.config["model"])
-        self.spec = processing.input_spec(model.example_batch)
-        self.stats_key, stats = processing.select_action_stats(model.dataset_statistics, suite, stats_key)
+        self.spec = processing.input_spec(model.example_batch, model.config, render_size, jpeg_quality)
+        self.stats_key = normalization_lib.select_action_stats(model.dataset_statistics, suite, stats_key)[0]
+        self.normalization, self.normalization_source = normalization_lib.normalization_type(
+            folder, model.config, self.stats_key, normalization
+        )
+        _, stats = normalization_lib.select_action_stats(model.dataset_statistics, suite, stats_key, self.normalization)
         self._stats = {k: jax.numpy.asarray(v) for k, v in stats.items()}
         head = model.config["model"]["heads"]["action"]["kwargs"]
         # 1.0 configs say pred_horizon; Octo's load_pretrained renames it, the fallback covers loaders that don't.
         self.chunk_len = int(head.get("action_horizon", head.get("pred_horizon", 4)))
         self.readout_key = str(head.get("readout_key", "readout_action"))
         self.readout_dim = int(model.config["model"]["token_embedding_size"])
-        self.cameras: tuple[CameraSpec, ...] = self.spec.cameras
+        self.cameras: tuple[CameraSpec, ...] = self.spec.cameras  # what the simulator renders
         self.compile_seconds: dict[int, float] = {}  # bucket -> seconds of its first (compiling) call
+        self.settings: dict[str, object] = {
+            **self.spec.settings(),
+            "stats_key": self.stats_key,
+            "normalization": self.normalization,
+            "normalization_from": self.normalization_source,
+            "buckets": list(self.buckets),
+        }
         self._tasks: dict[str, dict[str, Any]] = {}
         self.reset(seed)
 
@@ -83,13 +104,20 @@ class OctoPolicy:
         """The smallest bucket holding ``n`` rows (callers split batches above the largest bucket)."""
         return next(b for b in self.buckets if b >= n)
 
-    def warmup(self, buckets: Sequence[int] | None = None, instruction: str = "") -> dict[int, float]:
-        """Compile the given buckets (default: all) now, so that no search budget pays for compilation."""
-        for b in buckets or self.buckets:
-            if b not in self.compile_seconds:
-                images = {k: np.zeros((b, c.height, c.width, 3), np.uint8) for k, c in self.spec.images}
-                self._run(images, instruction)
-        return dict(self.compile_seconds)
+    def warmup(self, batch_sizes: Sequence[int] = (1,)) -> float:
+        """Compile every bucket that calls of these batch sizes use, now, before any budget clock starts.
+
+        Returns the seconds this call took (0 when every bucket was compiled before).
+        """
+        t0 = time.perf_counter()
+        top = self.buckets[-1]
+        needed = {self.bucket_for(min(int(n), top)) for n in batch_sizes if int(n) >= 1}
+        if any(int(n) > top for n in batch_sizes):
+            needed.add(top)
+        for b in sorted(needed - set(self.compile_seconds)):
+            images = {k: np.zeros((b, c.height, c.width, 3), np.uint8) for k, c in self.spec.images}
+            self._run(images, "")
+        return time.perf_counter() - t0
 
     def act(self, observations: Sequence[Observation], instruction: str) -> PolicyOutput:
         if not observations:
@@ -117,7 +145,14 @@ class OctoPolicy:
         tasks = self._jax.tree_util.tree_map(lambda x: np.repeat(x, bucket, axis=0), self._task(instruction))
         t0 = time.perf_counter()
         actions, readouts = self._forward.chunks_and_readouts(
-            self.model, obs, tasks, self._stats, self._base_key, digests, readout_key=self.readout_key
+            self.model,
+            obs,
+            tasks,
+            self._stats,
+            self._base_key,
+            digests,
+            readout_key=self.readout_key,
+            normalization=self.normalization,
         )
         actions, readouts = self._jax.device_get((actions, readouts))
         if bucket not in self.compile_seconds:
@@ -132,10 +167,10 @@ class OctoPolicy:
         return self._tasks[instruction]
 
     def _check_shapes(self, actions: np.ndarray, readouts: np.ndarray) -> None:
-        if actions.shape[1:] != (self.chunk_len, processing.LIBERO_ACTION_DIM):
+        if actions.shape[1:] != (self.chunk_len, normalization_lib.LIBERO_ACTION_DIM):
             raise ConfigError(
                 f"the Octo head returned chunks of shape {list(actions.shape[1:])}, its config says "
-                f"[{self.chunk_len}, {processing.LIBERO_ACTION_DIM}]",
+                f"[{self.chunk_len}, {normalization_lib.LIBERO_ACTION_DIM}]",
                 "check the checkpoint's heads.action config",
             )
         if readouts.shape[1:] != (self.readout_dim,):

@@ -14,20 +14,12 @@ from typing import Any
 import numpy as np
 
 from vvlaps.errors import ConfigError
+from vvlaps.policies.octo.images import DATASET_IMAGE_SIZE, check_jpeg_quality, jpeg_round_trip, resize_lanczos3
 from vvlaps.sim.types import AGENTVIEW, WRIST, CameraSpec, Observation
 
 # Octo's observation keys -> LIBERO cameras, as the VLAPS Octo agent feeds them
 # (cyrusneary/vlaps:VLAPS/vlaps/environments/libero_utils.py:construct_policy_input). Order = feeding order.
 OCTO_CAMERAS: dict[str, str] = {"image_primary": AGENTVIEW, "image_wrist": WRIST}
-
-# Dataset-statistics keys tried per suite, in order. The LIBERO finetunes store one entry per dataset of the
-# mix under the OpenVLA "modified_libero_rlds" names (libero_<suite>_no_noops); the older VLAPS agent config and
-# the fork's eval use the bare suite name (e.g. "libero_90").
-STATS_KEYS: dict[str, tuple[str, ...]] = {
-    suite: (f"{suite}_no_noops", suite)
-    for suite in ("libero_spatial", "libero_object", "libero_goal", "libero_10", "libero_90")
-}
-LIBERO_ACTION_DIM = 7  # OSC delta pose (6) + gripper
 
 
 @dataclass(frozen=True)
@@ -38,18 +30,40 @@ class InputSpec:
         images: (Octo key, camera at the model's input resolution), primary first.
         window: W, the history window; vvlaps feeds the current frame at the last step and pads the rest.
         pad_mask_dict: whether the example batch carries per-key pad masks (then we supply them too).
+        render_size: the square size every camera is rendered at before resizing to the model's input: the
+            size the fine-tuning data stored (`images.DATASET_IMAGE_SIZE`); None renders at the input size.
+        jpeg_quality: JPEG round trip of each rendered image at this quality, as the stored data were
+            encoded; None: off.
     """
 
     images: tuple[tuple[str, CameraSpec], ...]
     window: int
     pad_mask_dict: bool
+    render_size: int | None = DATASET_IMAGE_SIZE
+    jpeg_quality: int | None = None
 
     @property
     def cameras(self) -> tuple[CameraSpec, ...]:
-        return tuple(c for _, c in self.images)
+        """What the simulator renders: every camera at ``render_size`` (None: at the model's input size)."""
+        s = self.render_size
+        return tuple(c if s is None else CameraSpec(c.name, height=s, width=s) for _, c in self.images)
+
+    def settings(self) -> dict[str, Any]:
+        """The image pipeline as results record it."""
+        return {
+            "render": {c.name: [c.height, c.width] for c in self.cameras},
+            "model_input": {key: [c.height, c.width] for key, c in self.images},
+            "jpeg_quality": self.jpeg_quality,
+            "resize": "lanczos3, antialiased (TF scale_and_translate)",
+        }
 
 
-def input_spec(example_batch: Mapping[str, Any]) -> InputSpec:
+def input_spec(
+    example_batch: Mapping[str, Any],
+    model_config: Mapping[str, Any] | None = None,
+    render_size: int | None = DATASET_IMAGE_SIZE,
+    jpeg_quality: int | None = None,
+) -> InputSpec:
     """Read the cameras (and their sizes) and the window from a checkpoint's example batch.
 
     A checkpoint trained without the wrist camera has no wrist tokenizer (Octo's `from_config` builds only the
@@ -72,8 +86,41 @@ def input_spec(example_batch: Mapping[str, Any]) -> InputSpec:
             if len(shape) != 5 or shape[-1] != 3:
                 raise ConfigError(f"the Octo example batch's {key} has shape {list(shape)}, expected [1, W, H, W, 3]")
             images.append((key, CameraSpec(OCTO_CAMERAS[key], height=int(shape[2]), width=int(shape[3]))))
-    window = int(obs["timestep_pad_mask"].shape[1])
-    return InputSpec(images=tuple(images), window=window, pad_mask_dict="pad_mask_dict" in obs)
+    window = _window(obs, model_config or {})
+    if render_size is not None and render_size < 1:
+        raise ConfigError(f"bad Octo render size {render_size}", "write render=N with N >= 1 (pixels)")
+    return InputSpec(
+        images=tuple(images),
+        window=window,
+        pad_mask_dict="pad_mask_dict" in obs,
+        render_size=render_size,
+        jpeg_quality=check_jpeg_quality(jpeg_quality),
+    )
+
+
+def _window(obs: Mapping[str, Any], config: Mapping[str, Any]) -> int:
+    """The example batch's window W, if the adapter can honour it: 1 <= W <= max_horizon, and the same W as the
+    finetune's top-level ``window_size`` (which Octo's finetune scripts write for evaluation)."""
+    shape = tuple(np.shape(obs.get("timestep_pad_mask", ())))
+    if len(shape) != 2 or shape[1] < 1:
+        raise ConfigError(
+            f"the Octo example batch's timestep_pad_mask has shape {list(shape)}, expected [1, W]",
+            "use a checkpoint written by Octo's save_pretrained",
+        )
+    window = int(shape[1])
+    horizon = (config.get("model") or {}).get("max_horizon")
+    if horizon is not None and window > int(horizon):
+        raise ConfigError(
+            f"the Octo checkpoint's window {window} exceeds its max_horizon {horizon}",
+            "use a checkpoint whose example batch window is <= model.max_horizon",
+        )
+    declared = config.get("window_size")
+    if declared is not None and int(declared) != window:
+        raise ConfigError(
+            f"the Octo checkpoint says window_size {declared} but its example batch has window {window}",
+            "fix window_size in its config.json to the example batch's window",
+        )
+    return window
 
 
 def check_tokenizers(model_config: Mapping[str, Any]) -> None:
@@ -94,13 +141,12 @@ def check_tokenizers(model_config: Mapping[str, Any]) -> None:
             )
 
 
-def fit_image(image: np.ndarray, camera: CameraSpec) -> np.ndarray:
+def fit_image(image: np.ndarray, camera: CameraSpec, jpeg_quality: int | None = None) -> np.ndarray:
     """uint8[h, w, 3] at the model's input size; the input is already rotated 180° (`Observation.images`).
 
-    No rotation here: `LiberoSimulator.observe` has done it once, as the training data expect. Resizing (only
-    when the simulator rendered another size) uses PIL's antialiased Lanczos-3, the nearest CPU match to the
-    TF Lanczos-3 with antialiasing that Octo's training loader applies (dlimp `resize_image`,
-    octo/data/obs_transforms.py); data collection and planning both go through this one function.
+    No rotation here: `LiberoSimulator.observe` has done it once, as the training data expect. Then, as Octo's
+    loader saw the stored data: an optional JPEG round trip, and TF's antialiased Lanczos-3 resize to the
+    model's size (`images.resize_lanczos3`); data collection and planning both go through this one function.
     """
     image = np.asarray(image)
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[-1] != 3:
@@ -108,12 +154,9 @@ def fit_image(image: np.ndarray, camera: CameraSpec) -> np.ndarray:
             f"camera {camera.name} gave {image.dtype}{list(image.shape)}, Octo needs uint8[H, W, 3]",
             "pass images as 0-255 RGB (Octo normalises them itself; floats in [0, 1] would be silently wrong)",
         )
-    if image.shape[:2] == (camera.height, camera.width):
-        return image
-    from PIL import Image  # Pillow comes with imageio and robosuite
-
-    resized = Image.fromarray(image).resize((camera.width, camera.height), Image.Resampling.LANCZOS)
-    return np.asarray(resized, dtype=np.uint8)
+    if jpeg_quality is not None:
+        image = jpeg_round_trip(image, jpeg_quality)
+    return resize_lanczos3(image, camera.height, camera.width)
 
 
 def stack_images(observations: Sequence[Observation], spec: InputSpec) -> dict[str, np.ndarray]:
@@ -127,7 +170,7 @@ def stack_images(observations: Sequence[Observation], spec: InputSpec) -> dict[s
                     f"the observation has no {camera.name} image, which this Octo checkpoint needs",
                     "observe with the policy's cameras: sim.observe(policy.cameras)",
                 )
-            frames.append(fit_image(obs.images[camera.name], camera))
+            frames.append(fit_image(obs.images[camera.name], camera, spec.jpeg_quality))
         out[key] = np.stack(frames)
     return out
 
@@ -160,49 +203,6 @@ def row_digests(images: Mapping[str, np.ndarray], instruction: str) -> np.ndarra
             h.update(np.ascontiguousarray(images[key][i]).tobytes())
         out[i] = np.frombuffer(h.digest(), dtype="<u4")
     return out
-
-
-def select_action_stats(
-    dataset_statistics: Mapping[str, Any] | None, suite: str, key: str | None = None
-) -> tuple[str, dict[str, np.ndarray]]:
-    """The action statistics to un-normalise with, and the key they came from.
-
-    A single-dataset finetune stores ``{"action": ...}`` flat; a multi-dataset one stores one entry per dataset
-    (octo/data/dataset.py). Without ``key`` the suite's names in `STATS_KEYS` are tried in order.
-    """
-    if not dataset_statistics:
-        raise ConfigError("the Octo checkpoint has no dataset statistics", "use a checkpoint saved by a finetune")
-    flat = "action" in dataset_statistics and isinstance(dataset_statistics["action"], Mapping)
-    available = sorted(k for k, v in dataset_statistics.items() if isinstance(v, Mapping) and "action" in v)
-    if flat:
-        if key is not None:
-            raise ConfigError(
-                f"stats={key} given, but this checkpoint has single-dataset statistics", "drop the stats option"
-            )
-        key, action = "action", dataset_statistics["action"]
-    else:
-        candidates = (key,) if key is not None else STATS_KEYS.get(suite, (suite,))
-        found = next((c for c in candidates if c in available), None)
-        if found is None:
-            what = f"'{key}'" if key is not None else f"{suite} (looked for {', '.join(candidates)})"
-            raise ConfigError(
-                f"the Octo checkpoint has no action statistics for {what}; it has: {', '.join(available) or 'none'}",
-                "choose one with --policy octo:PATH[@STEP],stats=KEY",
-            )
-        key, action = found, dataset_statistics[found]["action"]
-    if "mean" not in action or "std" not in action:
-        raise ConfigError(f"the action statistics '{key}' lack mean/std", "use a checkpoint saved by Octo's finetune")
-    mean = np.asarray(action["mean"], dtype=np.float32)
-    std = np.asarray(action["std"], dtype=np.float32)
-    # No mask means training normalised every dim (octo/data/dataset.py writes the mask only when one was used),
-    # so un-normalising every dim is right; sample_actions defaults to the same all-True mask.
-    mask = np.asarray(action.get("mask", np.ones_like(mean, dtype=bool)), dtype=bool)
-    if not mean.shape == std.shape == mask.shape == (LIBERO_ACTION_DIM,):
-        raise ConfigError(
-            f"the action statistics '{key}' are {mean.shape[-1] if mean.ndim else 0}-dimensional",
-            f"vvlaps drives LIBERO's {LIBERO_ACTION_DIM}-d OSC action; use a LIBERO-finetuned checkpoint",
-        )
-    return key, {"mean": mean, "std": std, "mask": mask}
 
 
 def libero_gripper(gripper: np.ndarray) -> np.ndarray:
