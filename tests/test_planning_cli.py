@@ -99,6 +99,11 @@ def test_vvlaps_and_its_errors(assets, tmp_path):
     assert_one_line_error(vvlaps("run", "--policy", f"compact:{assets}", "--planner", "vlaps"), "positive --budget")
 
 
+# A first search completes its first iteration only when that rollout ends: up to 280 steps of libero_object,
+# about 4 s on a busy 2-core machine (measured: a 4 s budget then gave searches of 0 iterations).
+BUDGET = 8.0
+
+
 def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
     out, video = tmp_path / "cmp.json", tmp_path / "v.mp4"
     proc = vvlaps(
@@ -110,7 +115,7 @@ def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
         "--init-state",
         "1",
         "--budget",
-        "4",
+        str(BUDGET),
         "--preset",
         "debug",
         "--search",
@@ -137,9 +142,9 @@ def test_compare_runs_three_conditions_side_by_side(assets, tmp_path):
         assert sorted(first["thumbnails"]) == ["0", "1"][: len(first["nodes"])]
         assert first["decision"] == 0 and first["stats"]["iterations"] == e["decision_stats"][0]["iterations"]
     assert [e["condition"] for e in rec["episodes"]][1:] == ["vlaps", "vvlaps"]
-    assert all(r["iterations"] > 0 for r in rec["summary"][1:]) and rec["summary"][0]["iterations"] == 0
+    assert all(r["iterations"] > 0 for r in rec["summary"][1:]) and rec["summary"][0]["iterations"] == 0, rec["summary"]
     for r in rec["summary"][1:]:
-        assert r["wall_s"] < 4.0 * 1.05 + 1.0, "budget overshoot"
+        assert r["wall_s"] < BUDGET * 1.05 + 1.0, "budget overshoot"
     table = proc.stdout
     assert all(f"│ {c} " in table for c in ("vla", "vlaps", "vvlaps")) and "Q_θ" in table and "iterations" in table
     assert video.is_file() and video.stat().st_size > 1000, "the V-VLAPS episode's video"
