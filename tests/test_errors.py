@@ -38,7 +38,7 @@ def assert_one_line_error(proc: subprocess.CompletedProcess, *fragments: str) ->
 
 
 def test_unknown_suite():
-    assert_one_line_error(vvlaps("run", "--suite", "libero_100"), "unknown suite 'libero_100'", "libero_object")
+    assert_one_line_error(vvlaps("run", "--suite", "libero_1000"), "unknown suite 'libero_1000'", "libero_object")
     assert_one_line_error(vvlaps("tasks", "--suite", "spatial"), "unknown suite 'spatial'", "libero_spatial")
 
 

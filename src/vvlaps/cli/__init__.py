@@ -15,12 +15,12 @@ from vvlaps.errors import VvlapsError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from vvlaps.cli import compare, data, episodes, grid, train, view
+    from vvlaps.cli import compare, data, episodes, grid, suites, train, view
     from vvlaps.cli.args import Parser
 
     p = Parser(prog="vvlaps", description="Test-time search over VLA policies in LIBERO.")
     sub = p.add_subparsers(dest="command", required=True)
-    for module in (episodes, compare, data, train, grid, view):
+    for module in (suites, episodes, compare, data, train, grid, view):
         module.register(sub)
     return p
 

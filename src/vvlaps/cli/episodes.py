@@ -17,29 +17,6 @@ from vvlaps.cli.common import (
 )
 
 
-def _cmd_tasks(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
-    from vvlaps.sim.suites import MAX_STEPS, SUITES, list_tasks
-
-    suites = [args.suite] if args.suite else list(SUITES)
-    console = Console()
-    for suite in suites:
-        tasks = list_tasks(suite)
-        table = Table(
-            title=f"{suite}: {len(tasks)} tasks, max_steps {MAX_STEPS['libero'][suite]} "
-            f"(vlaps: {MAX_STEPS['vlaps'][suite]})"
-        )
-        table.add_column("task", justify="right")
-        table.add_column("instruction")
-        table.add_column("init states", justify="right")
-        for t in tasks:
-            table.add_row(str(t.task_id), t.instruction, str(t.num_init_states))
-        console.print(table)
-    return 0
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
     from vvlaps.eval.runner import run_episode
     from vvlaps.eval.video import VideoRecorder
@@ -233,10 +210,6 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-
-    t = sub.add_parser("tasks", help="list suites, task ids and instructions")
-    t.add_argument("--suite", help="only this suite")
-    t.set_defaults(func=_cmd_tasks)
 
     r = sub.add_parser("run", help="run one episode under the LIBERO evaluation protocol")
     add_planning_flags(r)

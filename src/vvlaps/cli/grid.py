@@ -53,10 +53,10 @@ def _value_heads(text: str) -> str | dict[str, str]:
 def _per_suite_policy(text: str) -> str | dict[str, str]:
     """``SPEC`` (every suite) or ``libero_object=SPEC,libero_goal=SPEC2`` (a spec may hold '=' itself, as
     ``expert:noise=0.1`` does: it is a mapping only when every item starts with a suite name and '=')."""
-    from vvlaps.sim.suites import SUITES
+    from vvlaps.sim.suites import is_suite
 
     items = text.split(",")
-    if all(item.split("=", 1)[0] in SUITES and "=" in item for item in items):
+    if all("=" in item and is_suite(item.split("=", 1)[0]) for item in items):
         return dict(item.split("=", 1) for item in items)
     return text
 

@@ -128,7 +128,7 @@ class GridConfig:
         self._validate()
 
     def _validate(self) -> None:
-        from vvlaps.sim.suites import MAX_STEPS, SUITES
+        from vvlaps.sim.suites import MAX_STEPS, SUITES, is_suite
 
         def need(ok: bool, problem: str, fix: str | None = None) -> None:
             if not ok:
@@ -140,11 +140,11 @@ class GridConfig:
         need(len(set(self.conditions)) == len(self.conditions), "a condition is listed twice")
         need(bool(self.suites), "no suites", f"list some of: {', '.join(SUITES)}")
         for s in (*self.suites, *self.suite_tasks):
-            need(s in SUITES, f"unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
+            need(is_suite(s), f"unknown suite '{s}'", f"choose from: {', '.join(SUITES)} or `vvlaps tasks --all`")
         need(len(set(self.suites)) == len(self.suites), "a suite is listed twice")
         if isinstance(self.policy, dict):
             for s in self.policy:
-                need(s in SUITES, f"policy names an unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
+                need(is_suite(s), f"policy names an unknown suite '{s}'", f"choose from: {', '.join(SUITES)}")
             missing = [s for s in self.suites if s not in self.policy]
             need(not missing, f"policy has no entry for {', '.join(missing)}", "add one per suite, or give one spec")
         need(self.tree_images == 0 or self.trees, "tree_images needs trees", "add --trees (trees: true)")
@@ -163,7 +163,7 @@ class GridConfig:
         need(self.retries >= 0 and self.threads >= 1, "retries must be >= 0 and threads >= 1")
         if isinstance(self.value_head, dict):
             for s in self.value_head:
-                need(s in SUITES, f"value_head names unknown suite '{s}'")
+                need(is_suite(s), f"value_head names unknown suite '{s}'")
         for sel in (self.tasks, *self.suite_tasks.values()):
             _check_selection(sel)
         for condition in (None, *self.conditions):  # a bad preset, range or combination fails here, in one line

@@ -76,7 +76,11 @@ def check_trained_for(policy: Policy, suite: str, tasks, allow: bool = False) ->
     if allow or not known:
         return
     from vvlaps.sim.suites import suite_instructions
+    from vvlaps.sim.variants import base_suite
 
+    base = base_suite(suite)
+    if base is not None and base != suite and base in trained_suites(known):
+        return  # a perturbed variant of the suite it was trained on: running it there is the experiment
     names, trained_on = suite_instructions(suite), set(known)
     unseen = [t for t in tasks if names[t] not in trained_on]
     if unseen:

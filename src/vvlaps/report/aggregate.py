@@ -45,7 +45,7 @@ def suites_in(rows: list[dict[str, Any]]) -> list[str]:
     from vvlaps.sim.suites import SUITES
 
     present = {r["suite"] for r in rows}
-    return [s for s in SUITES if s in present]
+    return [s for s in SUITES if s in present] + sorted(present - set(SUITES))  # the paper's order, then variants
 
 
 def by_column(rows: list[dict[str, Any]]) -> dict[Column, list[dict[str, Any]]]:

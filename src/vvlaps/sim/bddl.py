@@ -73,3 +73,12 @@ def read_bddl(path: str) -> BddlProblem:
         objects=_names(_section(tree, ":objects")),
         fixtures=_names(_section(tree, ":fixtures")),
     )
+
+
+def bddl_language(path: str) -> str | None:
+    """The text of a BDDL file's ``(:language ...)`` clause (the instruction LIBERO's env carries), or None."""
+    import re
+
+    with open(path, encoding="utf-8") as f:
+        m = re.search(r"\(:language\s+(.*?)\)\s*$", f.read(), re.MULTILINE)
+    return m.group(1).strip() if m else None

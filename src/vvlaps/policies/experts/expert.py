@@ -13,6 +13,7 @@ from vvlaps.policies.experts.pick_place import PickPlace
 from vvlaps.policies.wrappers import perturb
 from vvlaps.sim.suites import TaskSpec
 from vvlaps.sim.types import CameraSpec, Observation, Scene
+from vvlaps.sim.variants import base_suite
 
 Skill = Callable[[Scene, int], "np.ndarray | None"]
 
@@ -54,7 +55,10 @@ class ScriptedExpert:
     privileged = True
 
     def __init__(self, task: TaskSpec, action_noise: float = 0.0, seed: int = 0) -> None:
-        if task.suite not in PLANNERS:
+        # A variant keeps its base suite's goals; the skills read the privileged scene, so swapped or added
+        # objects are found where they are.
+        self.family = base_suite(task.suite) or task.suite
+        if self.family not in PLANNERS:
             raise ConfigError(
                 f"no scripted expert for {task.suite} yet", f"experts exist for: {', '.join(sorted(PLANNERS))}"
             )
@@ -66,7 +70,7 @@ class ScriptedExpert:
 
     def reset(self, seed: int | None = None) -> None:
         try:
-            self.skills = PLANNERS[self.task.suite](self.task)
+            self.skills = PLANNERS[self.family](self.task)
         except ValueError as exc:  # a goal predicate no skill achieves (two of libero_90's tasks)
             raise ConfigError(f"no scripted expert for {self.task.key}: {exc}", "choose another task") from None
         self.finished: list[Skill] = []  # skills done (or given up), kept for their retry counts
