@@ -164,7 +164,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "finished episodes are skipped. Settings: --preset < --config YAML < flags.",
     )
     g.add_argument("--config", help="a YAML grid file (docs/grid.md)")
-    g.add_argument("--preset", help="a built-in grid as the base: paper (the paper's grid), budget-curve or smoke")
+    g.add_argument("--preset", help="a built-in grid as the base: paper, budget-curve, shift or smoke")
     for name in _FIELDS:  # in the fields' order, so --help reads like the docs
         if name == "search":
             g.add_argument(

@@ -263,7 +263,24 @@ def budget_curve_grid() -> GridConfig:
     )
 
 
-GRID_PRESETS = {"paper": paper_grid, "smoke": smoke_grid, "budget-curve": budget_curve_grid}
+def shift_grid() -> GridConfig:
+    """Where search rescues a reactive VLA under distribution shift: a libero_object bundle (the weak one; run
+    again with ``--policy compact`` for the strong one, in its own store) under VLA and V-VLAPS at 60 s on
+    libero_object and three LIBERO-PRO variants of it (objects swapped, instructions paraphrased, another
+    object's task), tasks 0–9 × init states 0–4."""
+    return GridConfig(
+        name="shift",
+        policy="compact:libero_object_weak",
+        conditions=("vla", "vvlaps"),
+        suites=("libero_object", "libero_object_swap", "libero_object_lan", "libero_object_task"),
+        tasks="all",
+        init_states="0-4",
+        budgets=(60.0,),
+        search_preset="paper",
+    )
+
+
+GRID_PRESETS = {"paper": paper_grid, "smoke": smoke_grid, "budget-curve": budget_curve_grid, "shift": shift_grid}
 
 
 def get_grid_preset(name: str) -> GridConfig:

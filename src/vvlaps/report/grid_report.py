@@ -32,6 +32,7 @@ from vvlaps.report.aggregate import (
     wilson,
 )
 from vvlaps.report.markup import Image, Link, Section, Table, to_html, to_markdown
+from vvlaps.report.shift import shift_section
 from vvlaps.report.summary import cell_summaries
 from vvlaps.report.trees import trees_section
 from vvlaps.store import ResultStore, grid_episodes
@@ -398,6 +399,7 @@ def build_report(
     plots.time_split_plot(rows, out / "time_split.png")
     sections = [
         success_section(rows),
+        *([shift] if (shift := shift_section(rows, out)) is not None else []),
         per_task_section(rows, task_suites or suites_in(rows)),
         failure_section(rows),
         *([failure_section(rows, CASE_STUDY_TASKS)] if any(r["task_id"] in CASE_STUDY_TASKS for r in rows) else []),
