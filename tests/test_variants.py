@@ -44,6 +44,8 @@ def test_missing_assets_and_init_states_fail_in_one_line():
     assert trigger.num_init_states == 0
     with pytest.raises(ConfigError, match=r"ships no fixed init states.*--reset-seed N"):
         trigger.init_state(0)
+    with pytest.raises(ConfigError, match="libero_100 registers no tasks"):
+        get_task("libero_100", 0)
     proc = vvlaps("run", "--suite", "libero_goal_temp", "--task", "1")
     assert_one_line_error(proc, "LIBERO benchmark libero_goal_temp task 1 cannot load", "is missing")
 

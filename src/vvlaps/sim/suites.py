@@ -145,6 +145,8 @@ def num_tasks(suite: str) -> int:
 def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpec:
     """The task ``task_id`` of ``suite``; raises a one-line error naming the valid range."""
     bench = _benchmark(suite)
+    if bench.n_tasks == 0:
+        raise ConfigError(f"LIBERO benchmark {suite} registers no tasks", "choose another suite (`vvlaps tasks --all`)")
     if not 0 <= task_id < bench.n_tasks:
         raise OutOfRangeError(
             f"task {task_id} is out of range for {suite}", f"valid task ids are 0-{bench.n_tasks - 1}"
