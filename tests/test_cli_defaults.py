@@ -147,8 +147,8 @@ def test_parsing_then_building_gives_the_dataclass_back(tmp_path, command):
 FLAGS = {
     "train-policy": "batch-size checkpoint-every d-model data image-size layers lr max-demos-per-task out readout-dim "
     "seed steps stop-after threads",
-    "train-value": "balance-seed batch-size data epochs hidden lr min-lr-ratio out policy seed shuffle-targets "
-    "split-seed",
+    "train-value": "balance balance-seed batch-size bins data epochs hidden loss lr min-lr-ratio out policy seed "
+    "shuffle-targets sigma-ratio split-seed",
     "grid": "address allow-suite-mismatch backend budgets conditions config db dry-run init-states library limits "
     "max-steps name no-live policy preset progress-every render retries search search-preset search-workers seeds "
     "suites tasks threads tree-images trees value-head videos workers",

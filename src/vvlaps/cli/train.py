@@ -57,7 +57,8 @@ def _cmd_train_value(args: argparse.Namespace) -> int:
                 f"the data holds {data.readouts.shape[1]}-d readouts but {pol.name} emits {pol.readout_dim}-d ones",
                 "collect with this policy",
             )
-    prep = prepare(data, balance_seed=cfg.balance_seed, split_seed=cfg.split_seed)
+    rebalanced = cfg.balance == "rebalance"
+    prep = prepare(data, balance_seed=cfg.balance_seed, split_seed=cfg.split_seed, rebalanced=rebalanced)
     _, rec = train_value_head(prep, cfg, out=args.out)
     print(
         f"value head trained on {rec['dataset']['train']} rows in {rec['train_seconds']:.0f} s: val MSE "

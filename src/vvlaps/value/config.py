@@ -23,6 +23,12 @@ class ValueTrainConfig:
         shuffle_targets: ablation: permute the targets over the training rows (the head can only learn the mean).
         balance_seed: seed of the bottom-bin downsampling (recorded, and passed to `prepare` by the CLI).
         split_seed: seed of the 90/10 train/val split.
+        loss: ``mse`` (the paper's regression) or ``hl-gauss`` (cross-entropy over bins on [0, 1] against
+            Gaussian-smoothed targets; Farebrother et al. 2024).
+        bins: HL-Gauss bins on [0, 1].
+        sigma_ratio: HL-Gauss σ as a multiple of the bin width (0.75: the HL-Gauss paper's recommendation).
+        balance: the 90 %-zero imbalance: ``rebalance`` (the paper's bottom-bin downsampling), ``weights``
+            (keep every row, weight each by the inverse frequency of its tenth of [0, 1]) or ``none``.
     """
 
     hidden: int = field(default=3072, metadata={"range": "positive"})
@@ -34,3 +40,7 @@ class ValueTrainConfig:
     shuffle_targets: bool = False
     balance_seed: int = field(default=BALANCE_SEED, metadata={"range": "nonneg"})
     split_seed: int = field(default=SPLIT_SEED, metadata={"range": "nonneg"})
+    loss: str = field(default="mse", metadata={"choices": ("mse", "hl-gauss")})
+    bins: int = field(default=51, metadata={"range": "positive"})
+    sigma_ratio: float = field(default=0.75, metadata={"range": "positive"})
+    balance: str = field(default="rebalance", metadata={"choices": ("rebalance", "weights", "none")})

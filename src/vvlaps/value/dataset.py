@@ -121,8 +121,11 @@ class PreparedValueData:
         }
 
 
-def prepare(data: ValueData, balance_seed: int = BALANCE_SEED, split_seed: int = SPLIT_SEED) -> PreparedValueData:
-    keep = rebalance(data.targets, balance_seed)
+def prepare(
+    data: ValueData, balance_seed: int = BALANCE_SEED, split_seed: int = SPLIT_SEED, rebalanced: bool = True
+) -> PreparedValueData:
+    """The paper's preparation: rebalance (unless ``rebalanced`` is False: every row kept), then split 90/10."""
+    keep = rebalance(data.targets, balance_seed) if rebalanced else np.arange(len(data))
     balanced = data.subset(keep)
     tr, va = split(len(balanced), seed=split_seed)
     return PreparedValueData(data, balanced.subset(tr), balanced.subset(va), len(balanced))

@@ -23,14 +23,25 @@ FORMAT = "vvlaps-value-head/1"
 
 
 class ValueHead(nn.Module):
-    def __init__(self, readout_dim: int, hidden: int = 3072, meta: dict[str, Any] | None = None) -> None:
+    """MLP d -> hidden (ReLU) -> 1 (the paper's regression head), or -> ``bins`` logits over [0, 1] (HL-Gauss,
+    `vvlaps.value.hlgauss`). Either way ``forward`` returns the value estimate, so the search needs no change."""
+
+    def __init__(self, readout_dim: int, hidden: int = 3072, meta: dict[str, Any] | None = None, bins: int = 1) -> None:
         super().__init__()
-        self.readout_dim, self.hidden = readout_dim, hidden
-        self.net = nn.Sequential(nn.Linear(readout_dim, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.readout_dim, self.hidden, self.bins = readout_dim, hidden, bins
+        self.net = nn.Sequential(nn.Linear(readout_dim, hidden), nn.ReLU(), nn.Linear(hidden, bins))
         self.meta: dict[str, Any] = dict(meta or {})
 
+    def logits(self, readouts: torch.Tensor) -> torch.Tensor:
+        return self.net(readouts)
+
     def forward(self, readouts: torch.Tensor) -> torch.Tensor:
-        return self.net(readouts).squeeze(-1)
+        out = self.net(readouts)
+        if self.bins == 1:
+            return out.squeeze(-1)
+        from vvlaps.value.hlgauss import expectation
+
+        return expectation(out)
 
     def __call__(self, readouts):  # type: ignore[override]
         """Tensors in: the differentiable forward. NumPy in (the search's ValueFn): values out, no grad."""
@@ -55,7 +66,7 @@ def save_value_head(path: str | Path, head: ValueHead) -> Path:
         save_file({k: v.contiguous() for k, v in head.state_dict().items()}, str(tmp), metadata={"format": FORMAT})
     write_json(
         root / "value_head.json",
-        {"format": FORMAT, "readout_dim": head.readout_dim, "hidden": head.hidden, **head.meta},
+        {"format": FORMAT, "readout_dim": head.readout_dim, "hidden": head.hidden, "bins": head.bins, **head.meta},
     )
     return root
 
@@ -80,7 +91,8 @@ def load_value_head(path: str | Path) -> ValueHead:
     head = ValueHead(
         int(meta["readout_dim"]),
         int(meta.get("hidden", 3072)),
-        {k: v for k, v in meta.items() if k not in ("format", "readout_dim", "hidden")},
+        {k: v for k, v in meta.items() if k not in ("format", "readout_dim", "hidden", "bins")},
+        bins=int(meta.get("bins", 1)),  # heads saved before HL-Gauss existed are regression heads
     )
     try:
         tensors = load_file(str(w_p))

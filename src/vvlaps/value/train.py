@@ -1,6 +1,7 @@
 """`vvlaps train-value`: the paper's value-head recipe (`ValueTrainConfig`, in `vvlaps.value.config`).
 
-MLP d -> 3072 (ReLU) -> 1; Adam, lr 1e-4 with cosine decay to 0.1x; batch 64; 100 epochs; MSE on G_t.
+MLP d -> 3072 (ReLU) -> 1; Adam, lr 1e-4 with cosine decay to 0.1x; batch 64; 100 epochs; MSE on G_t. Beyond the
+paper: ``loss=hl-gauss`` (a categorical head, `vvlaps.value.hlgauss`) and ``balance=weights`` (class weights).
 Ablations: ``shuffle_targets`` (permute G over the training rows: the head can only learn the mean) and
 ``epochs=0`` (an untrained, randomly initialised head).
 """
@@ -31,6 +32,25 @@ def _mse(head: ValueHead, x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean((pred - y) ** 2))
 
 
+def _loss(cfg: ValueTrainConfig, y_train: np.ndarray):
+    """(head, x, y, row indices) -> the batch's loss: MSE, or HL-Gauss cross-entropy; with ``balance=weights``
+    each row weighted by the inverse frequency of its tenth of [0, 1]."""
+    from vvlaps.value import hlgauss
+
+    weights = torch.from_numpy(hlgauss.bin_weights(y_train)) if cfg.balance == "weights" else None
+    sigma = hlgauss.sigma_for(cfg.bins, cfg.sigma_ratio)
+
+    def loss(head: ValueHead, x: torch.Tensor, y: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        if cfg.loss == "mse":
+            per_row = (head(x) - y) ** 2
+        else:
+            logp = torch.log_softmax(head.logits(x), dim=-1)
+            per_row = -(hlgauss.targets(y, cfg.bins, sigma) * logp).sum(dim=-1)
+        return (per_row * weights[idx]).mean() if weights is not None else per_row.mean()
+
+    return loss
+
+
 def train_value_head(
     prep: PreparedValueData, cfg: ValueTrainConfig, out: str | Path | None = None, progress: bool = True
 ) -> tuple[ValueHead, dict[str, Any]]:
@@ -44,7 +64,8 @@ def train_value_head(
         y_tr = y_tr[rng.permutation(len(y_tr))]
     x_va, y_va = prep.val.readouts, prep.val.targets.astype(np.float32)
     d = x_tr.shape[1]
-    head = ValueHead(d, cfg.hidden)
+    head = ValueHead(d, cfg.hidden, bins=cfg.bins if cfg.loss == "hl-gauss" else 1)
+    loss_fn = _loss(cfg, y_tr)
     opt = torch.optim.Adam(head.parameters(), lr=cfg.lr)
     steps_per_epoch = math.ceil(len(y_tr) / cfg.batch_size)
     total = max(1, cfg.epochs * steps_per_epoch)
@@ -61,17 +82,17 @@ def train_value_head(
             total_loss = 0.0
             for b in range(steps_per_epoch):
                 idx = perm[b * cfg.batch_size : (b + 1) * cfg.batch_size]
-                loss = torch.nn.functional.mse_loss(head(xt[idx]), yt[idx])
+                loss = loss_fn(head, xt[idx], yt[idx], idx)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
                 sched.step()
                 total_loss += loss.item() * len(idx)
             head.eval()
-            row = {"epoch": epoch + 1, "train_mse": total_loss / len(yt), "val_mse": _mse(head, x_va, y_va)}
+            row = {"epoch": epoch + 1, "train_loss": total_loss / len(yt), "val_mse": _mse(head, x_va, y_va)}
             head.train()
             history.append(row)
-            bar.advance(info=f"train {row['train_mse']:.4f} val {row['val_mse']:.4f}")
+            bar.advance(info=f"train {cfg.loss} {row['train_loss']:.4f} val MSE {row['val_mse']:.4f}")
     head.eval()
     const = float(np.mean(y_tr))  # the constant predictor: the training mean
     record = {
