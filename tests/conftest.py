@@ -42,7 +42,7 @@ def one_torch_thread():
     torch.set_num_threads(saved)
 
 
-def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, seed: int = 0):
+def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, seed: int = 0, n_layers: int = 1):
     """A real, untrained compact VLA with a small readout. Its instruction embeddings are random unit vectors,
     stored like a checkpoint's, so no text model is loaded."""
     import numpy as np
@@ -56,7 +56,7 @@ def make_tiny_policy(instructions, readout_dim: int = 24, image_size: int = 32, 
         cnn_channels=(8, 8, 16),
         tokens_per_side=2,
         d_model=32,
-        n_layers=1,
+        n_layers=n_layers,
         n_heads=2,
         readout_dim=readout_dim,
         head_hidden=32,

@@ -49,6 +49,7 @@ def test_collect_records_every_decision_and_resumes(tiny_ckpt, tmp_path):
             assert np.all(data.targets[m] == 0)
     with h5py.File(out, "r") as f:
         assert f.attrs["noise"] == 0.05 and json.loads(f.attrs["init_states"]) == [3]
+        assert f.attrs["readout_layers"] == "last"  # the features a head trained on this file will expect
         assert f["episodes/ep_0"].attrs["decisions"] == int((data.episode == 0).sum())
     # episode 0 is noise-free, episode 1 is not: they differ
     assert not np.array_equal(data.readouts[data.episode == 0][:5], data.readouts[data.episode == 1][:5])

@@ -133,6 +133,7 @@ def collect_rollouts(
             "suite": suite,
             "policy_spec": policy,
             "policy": probe.name,
+            "readout_layers": getattr(probe, "readout_layers", "last"),
             "render_mode": render,
             "noise": noise,
             "gamma": gamma,

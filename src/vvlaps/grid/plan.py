@@ -224,11 +224,9 @@ def _suite_inputs(cfg: GridConfig, suite: str, tasks: list[int], search_cfg, loa
             path = cfg.value_head[suite]
         else:
             path = cfg.value_head or default_value_head(policy)
-        readout_dim = load_value_head(path).readout_dim
-        if readout_dim != policy.readout_dim:
-            raise ConfigError(
-                f"value head {path} reads {readout_dim}-d readouts, {policy.name} emits {policy.readout_dim}"
-            )
+        from vvlaps.search.mcts import check_fit
+
+        check_fit(policy, value_fn=load_value_head(path))  # readout option and width
         head = {"path": str(Path(path).resolve()), "fingerprint": fingerprint(path)}
     pol = {"spec": spec, "name": policy.name, "fingerprint": _policy_fingerprint(spec, policy)}
     pol["readout_dim"] = policy.readout_dim

@@ -116,7 +116,14 @@ def make_policy(spec: str, task: TaskSpec, seed: int = 0) -> Policy:
     if kind == "compact":
         from vvlaps.policies.compact import CompactPolicy
 
-        return CompactPolicy.load(resolve_compact(rest))
+        where, _, opt_text = rest.partition(",")
+        opts = _options(opt_text) if opt_text else {}
+        unknown = set(opts) - {"readout"}
+        if unknown:
+            raise ConfigError(
+                f"unknown compact option(s) {sorted(unknown)}", "the compact VLA takes readout=last|mean|concat"
+            )
+        return CompactPolicy.load(resolve_compact(where), readout_layers=opts.get("readout", "last"))
     if kind == "octo":
         from vvlaps.policies.octo import make_octo_policy
 

@@ -68,6 +68,13 @@ def check_fit(policy, library: ChunkLibrary | None = None, value_fn=None, cfg: S
             f"library chunks have {library.chunk_len} actions, the policy emits {policy.chunk_len}",
             "build the library from this policy's rollouts",
         )
+    trained_on = (getattr(value_fn, "meta", None) or {}).get("readout_layers", "last")
+    emits = getattr(policy, "readout_layers", "last")
+    if value_fn is not None and trained_on != emits:
+        raise ConfigError(
+            f"the value head was trained on readout={trained_on} features but {policy.name} emits readout={emits}",
+            f"pass the policy with ,readout={trained_on}, or a value head trained on these readouts",
+        )
     if value_fn is not None and value_fn.readout_dim != policy.readout_dim:
         raise ConfigError(
             f"the value head reads {value_fn.readout_dim}-d readouts but {policy.name} emits "

@@ -112,6 +112,8 @@ def train_value_head(
         "policy_spec": attrs.get("policy_spec"),
         "suite": attrs.get("suite"),
         "gamma": attrs.get("gamma"),
+        # Search checks that the policy emits the same features (`search.mcts.check_fit`).
+        "readout_layers": attrs.get("readout_layers", "last"),
         "training": record,
     }
     if out is not None:

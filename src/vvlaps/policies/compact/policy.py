@@ -22,26 +22,48 @@ def images_tensor(batch: Sequence[dict[str, np.ndarray]], cameras: Sequence[str]
     return torch.from_numpy(arr).permute(0, 1, 4, 2, 3).float()
 
 
+# The value feature (issue: multi-layer readouts): ``last`` = the readout head's output (readout_dim, the
+# paper's choice: the final layer); ``mean`` / ``concat`` = the readout token's state after every transformer
+# layer, averaged (d_model) or concatenated (n_layers x d_model).
+READOUT_LAYERS = ("last", "mean", "concat")
+
+
 class CompactPolicy:
     """The built-in VLA. ``act`` maps observations to 4x7 chunks (gripper ±1) and 768-d readouts."""
 
     privileged = False
 
     def __init__(
-        self, ckpt: Checkpoint, name: str | None = None, threads: int | None = None, checkpoint_dir: Path | None = None
+        self,
+        ckpt: Checkpoint,
+        name: str | None = None,
+        threads: int | None = None,
+        checkpoint_dir: Path | None = None,
+        readout_layers: str = "last",
     ) -> None:
         self.ckpt = ckpt
         self.checkpoint_dir = checkpoint_dir
         self.cfg = ckpt.config
         self.model = ckpt.model.eval()
         self.chunk_len = self.cfg.chunk_len
-        self.readout_dim = self.cfg.readout_dim
+        if readout_layers not in READOUT_LAYERS:
+            raise ConfigError(f"bad readout option '{readout_layers}'", f"choose one of: {', '.join(READOUT_LAYERS)}")
+        self.readout_layers = readout_layers
+        layers, d = self.cfg.n_layers, self.cfg.d_model
+        self.readout_dim = {"last": self.cfg.readout_dim, "mean": d, "concat": layers * d}[readout_layers]
+        self._layer_tokens: list[torch.Tensor] = []
+        if readout_layers != "last":  # hooks read the readout token after each layer; the forward pass is unchanged
+            for layer in self.model.transformer.layers:
+                layer.register_forward_hook(lambda _m, _i, out: self._layer_tokens.append(out[:, -1]))
         self.render_mode = self.cfg.render_mode
         self.cameras = tuple(CameraSpec(c, self.cfg.image_size, self.cfg.image_size) for c in self.cfg.cameras)
         digest = hashlib.blake2b(digest_size=4)
         for v in self.model.state_dict().values():
             digest.update(v.numpy().tobytes()[:4096])
         self.name = name or f"compact:{digest.hexdigest()}"
+        if readout_layers != "last":  # the same chunks, other readouts: results and value data must say so
+            self.name += f",readout={readout_layers}"
+            self.settings = {"readout_layers": readout_layers}
         self._known = ckpt.known_texts()
         norm = ckpt.normalizer
         self._p_mean, self._p_std = torch.from_numpy(norm.proprio_mean), torch.from_numpy(norm.proprio_std)
@@ -50,9 +72,11 @@ class CompactPolicy:
             torch.set_num_threads(threads)
 
     @classmethod
-    def load(cls, path: str | Path) -> CompactPolicy:
+    def load(cls, path: str | Path, readout_layers: str = "last") -> CompactPolicy:
         path = Path(path)
-        return cls(load_checkpoint(path), name=f"compact:{path.name}", checkpoint_dir=path)
+        return cls(
+            load_checkpoint(path), name=f"compact:{path.name}", checkpoint_dir=path, readout_layers=readout_layers
+        )
 
     @property
     def instructions(self) -> list[str]:
@@ -78,7 +102,11 @@ class CompactPolicy:
         proprio = torch.from_numpy(np.stack([o.proprio for o in observations]))
         proprio = (proprio - self._p_mean) / self._p_std
         text = torch.from_numpy(self.text_embedding(instruction)).expand(len(observations), -1)
+        self._layer_tokens.clear()
         arm, grip, readout = self.model(images, proprio, text)
+        if self.readout_layers != "last":
+            per_layer = torch.stack(self._layer_tokens, dim=1)  # [B, layers, d]: the readout token after each layer
+            readout = per_layer.mean(dim=1) if self.readout_layers == "mean" else per_layer.flatten(1)
         arm = (arm * self._a_std + self._a_mean).clamp(-1.0, 1.0)
         gripper = torch.where(grip > 0, 1.0, -1.0)[..., None]  # LIBERO: +1 closes, -1 opens
         chunks = torch.cat([arm, gripper], dim=-1)
