@@ -13,7 +13,7 @@ KINDS = (
     "expert",
     "compact (the shipped checkpoint)",
     "compact:NAME (a shipped one)",
-    "compact:DIR",
+    "compact:DIR[,readout=last|mean|concat]",
     "octo:PATH[@STEP][,stats=KEY][,norm=normal|bounds][,render=N|model][,jpeg=Q]",
 )
 
