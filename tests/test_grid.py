@@ -452,7 +452,7 @@ def test_one_policy_per_suite(art, tmp_path, capsys):
     assert not {k for s, k in keys[0] if s == "libero_spatial"} & {k for s, k in keys[1] if s == "libero_spatial"}
     for policy, fragment in (
         (f"libero_object=compact:{art.policy}", "policy has no entry for libero_spatial"),
-        (f"libero_object=compact:{art.policy},libero_100=x", "unknown"),
+        (f"libero_object=compact:{art.policy},libero_1000=x", "unknown"),
     ):
         assert main([*base, "--policy", policy, "--db", str(tmp_path / "x.sqlite"), "--dry-run"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
