@@ -19,18 +19,19 @@ def test_variants_are_set_against_their_base_suite(tmp_path):
     rows = (
         _rows("libero_object", "vla", [True] * 8 + [False] * 2)
         + _rows("libero_object_swap", "vla", [True] * 3 + [False] * 7)
+        + _rows("libero_object_lan", "vla", [False] * 50)  # 0 of n: a Wilson bound at the rate (the plot clamps)
         + _rows("libero_object", "vvlaps", [True] * 9 + [False])
         + _rows("libero_object_swap", "vvlaps", [True] * 7 + [False] * 3, rlt=2)
         + _rows("libero_goal_lan", "vla", [True])  # its base is not in the store: no row
     )
-    assert shift_rows(rows) == [("libero_object_swap", "libero_object")]
+    assert shift_rows(rows) == [("libero_object_lan", "libero_object"), ("libero_object_swap", "libero_object")]
     assert drop(rows, "libero_object_swap", "libero_object", ("vla", None)) == -50.0
     assert round(drop(rows, "libero_object_swap", "libero_object", ("vvlaps", 60.0))) == -20
     sec = shift_section(rows, tmp_path)
     (table,) = [b for b in sec.blocks if isinstance(b, Table)]
-    assert [r[0] for r in table.rows] == ["libero_object", "  libero_object_swap"]
-    assert table.rows[1][1].startswith("30.0 [") and table.rows[1][1].endswith("(-50 pp)")
-    assert table.rows[1][2].endswith("(-20 pp), RLT 2")
+    assert [r[0] for r in table.rows] == ["libero_object", "  libero_object_lan", "  libero_object_swap"]
+    assert table.rows[2][1].startswith("30.0 [") and table.rows[2][1].endswith("(-50 pp)")
+    assert table.rows[2][2].endswith("(-20 pp), RLT 2")
     assert (tmp_path / "shift.png").stat().st_size > 1000
     assert shift_section(_rows("libero_object", "vla", [True]), tmp_path) is None
 

@@ -78,7 +78,14 @@ def success_vs_budget(rows: list[dict[str, Any]], path: Path) -> None:
             y = np.array([100 * k / n for _, k, n in pts])
             ci = np.array([wilson(k, n) for _, k, n in pts]) * 100
             ax.errorbar(
-                x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], marker="o", capsize=3, color=COLORS[cond], label=NAMES[cond]
+                x,
+                y,
+                # At 0 % (or 100 %) a Wilson bound equals the rate up to rounding, which errorbar refuses if < 0.
+                yerr=[np.maximum(0, y - ci[:, 0]), np.maximum(0, ci[:, 1] - y)],
+                marker="o",
+                capsize=3,
+                color=COLORS[cond],
+                label=NAMES[cond],
             )
         if cols.get(("vla", None)):
             k, n = rate(cols[("vla", None)])

@@ -77,8 +77,9 @@ def _plot(rows, pairs, cols, path: Path) -> None:
     for j, c in enumerate(cols):
         ks = [rate([r for r in cell.get(c, []) if r["suite"] == s]) for s in suites]
         ys = [100 * k / n if n else 0.0 for k, n in ks]
-        err = [[100 * (k / n - wilson(k, n)[0]) if n else 0 for k, n in ks],
-               [100 * (wilson(k, n)[1] - k / n) if n else 0 for k, n in ks]]  # fmt: skip
+        # Clamped at 0: at k = 0 (or n) the bound equals the rate up to float rounding, which matplotlib refuses.
+        err = [[max(0.0, 100 * (k / n - wilson(k, n)[0])) if n else 0 for k, n in ks],
+               [max(0.0, 100 * (wilson(k, n)[1] - k / n)) if n else 0 for k, n in ks]]  # fmt: skip
         xs = [i + (j - (len(cols) - 1) / 2) * width for i in range(len(suites))]
         ax.bar(xs, ys, width, yerr=err, capsize=2, color=COLORS.get(c[0], "#444"), label=column_label(c))
     ax.set_xticks(range(len(suites)), [s.replace("libero_", "") for s in suites], rotation=20, ha="right")
