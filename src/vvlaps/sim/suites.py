@@ -151,10 +151,9 @@ def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpe
         raise OutOfRangeError(
             f"task {task_id} is out of range for {suite}", f"valid task ids are 0-{bench.n_tasks - 1}"
         )
-    from libero.libero import get_libero_path
 
     task = bench.get_task(task_id)
-    bddl = os.path.normpath(os.path.join(get_libero_path("bddl_files"), task.problem_folder, task.bddl_file))
+    bddl = _bddl_path(task)
     if not os.path.isfile(bddl):
         raise ConfigError(
             f"LIBERO benchmark {suite} task {task_id} cannot load: its BDDL file {bddl} is missing",
@@ -171,6 +170,12 @@ def get_task(suite: str, task_id: int, limits: StepLimits = "libero") -> TaskSpe
     )
 
 
+def _bddl_path(task) -> str:
+    from libero.libero import get_libero_path
+
+    return os.path.normpath(os.path.join(get_libero_path("bddl_files"), task.problem_folder, task.bddl_file))
+
+
 def _instruction(suite: str, task, bddl: str) -> str:
     if family_of(suite) in LANGUAGE_FROM_BDDL and os.path.isfile(bddl):
         return bddl_language(bddl) or task.language
@@ -180,11 +185,9 @@ def _instruction(suite: str, task, bddl: str) -> str:
 @functools.cache
 def suite_instructions(suite: str) -> tuple[str, ...]:
     """Every task's instruction, by task id (no init states loaded; BDDL read only where it holds the text)."""
-    from libero.libero import get_libero_path
-
-    bench, root = _benchmark(suite), get_libero_path("bddl_files")
+    bench = _benchmark(suite)
     tasks = [bench.get_task(i) for i in range(bench.n_tasks)]
-    return tuple(_instruction(suite, t, os.path.join(root, t.problem_folder, t.bddl_file)) for t in tasks)
+    return tuple(_instruction(suite, t, _bddl_path(t)) for t in tasks)
 
 
 def list_tasks(suite: str) -> list[TaskSpec]:

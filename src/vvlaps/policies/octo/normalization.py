@@ -103,10 +103,10 @@ def _type_of(entry: Mapping[str, Any]) -> str:
     return value
 
 
-def select_action_stats(
-    dataset_statistics: Mapping[str, Any] | None, suite: str, key: str | None = None, normalization: str = "normal"
-) -> tuple[str, dict[str, np.ndarray]]:
-    """The action statistics to un-normalise with (float32 arrays and a bool ``mask``), and their key.
+def find_action_stats(
+    dataset_statistics: Mapping[str, Any] | None, suite: str, key: str | None = None
+) -> tuple[str, Mapping[str, Any]]:
+    """(key, the raw ``action`` statistics) to un-normalise with.
 
     A single-dataset finetune stores ``{"action": ...}`` flat; a multi-dataset one stores one entry per dataset
     (octo/data/dataset.py). Without ``key`` the suite's names in `STATS_KEYS` are tried in order.
@@ -131,6 +131,11 @@ def select_action_stats(
                 "choose one with --policy octo:PATH[@STEP],stats=KEY",
             )
         key, action = found, dataset_statistics[found]["action"]
+    return key, action
+
+
+def action_arrays(key: str, action: Mapping[str, Any], normalization: str) -> dict[str, np.ndarray]:
+    """What ``normalization`` un-normalises with, as float32 arrays, and the bool ``mask``, checked to be 7-d."""
     needs = NEEDS[normalization]
     if any(n not in action for n in needs):
         raise ConfigError(
@@ -147,4 +152,4 @@ def select_action_stats(
             f"the action statistics '{key}' are {dims}-dimensional",
             f"vvlaps drives LIBERO's {LIBERO_ACTION_DIM}-d OSC action; use a LIBERO-finetuned checkpoint",
         )
-    return key, out
+    return out

@@ -71,11 +71,12 @@ class OctoPolicy:
         self.name = name
         processing.check_tokenizers(model.config["model"])
         self.spec = processing.input_spec(model.example_batch, model.config, render_size, jpeg_quality)
-        self.stats_key = normalization_lib.select_action_stats(model.dataset_statistics, suite, stats_key)[0]
+        # The key first (the normalisation type may depend on which dataset it is), then the arrays that type needs.
+        self.stats_key, action = normalization_lib.find_action_stats(model.dataset_statistics, suite, stats_key)
         self.normalization, self.normalization_source = normalization_lib.normalization_type(
             folder, model.config, self.stats_key, normalization
         )
-        _, stats = normalization_lib.select_action_stats(model.dataset_statistics, suite, stats_key, self.normalization)
+        stats = normalization_lib.action_arrays(self.stats_key, action, self.normalization)
         self._stats = {k: jax.numpy.asarray(v) for k, v in stats.items()}
         head = model.config["model"]["heads"]["action"]["kwargs"]
         # 1.0 configs say pred_horizon; Octo's load_pretrained renames it, the fallback covers loaders that don't.
