@@ -28,9 +28,11 @@ demo: $(STAMP)
 	$(BIN)/vvlaps compare $(DEMO_ARGS) --video demo/vvlaps_libero_object_t7_i0.mp4 --out demo/compare.json --trees demo/trees
 	$(BIN)/vvlaps view demo/trees/vvlaps --out demo/trees/vvlaps/index.html
 
+# One pytest worker per core, at most 4, a test file per worker (its module fixtures build each env once): on
+# 2 cores 13 min instead of 20 (the simulator, the renderer and the tiny VLAs are single-threaded).
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile
 
 # The tests that need no LIBERO env and no long setup (the search on tests/fakes/bandit.py, tree, sampler, suites,
 # errors): under 30 s. `make test` runs these and the `sim` and `slow` ones.

@@ -13,8 +13,9 @@ import pytest
 
 def pytest_collection_modifyitems(config, items) -> None:
     """`make test-fast` deselects ``sim``: a test that reaches the simulator fixture without the mark is an error."""
+    sims = {"object_sim", "fast_object_sim"}
     unmarked = [
-        i.nodeid for i in items if "object_sim" in getattr(i, "fixturenames", ()) and not i.get_closest_marker("sim")
+        i.nodeid for i in items if sims & set(getattr(i, "fixturenames", ())) and not i.get_closest_marker("sim")
     ]
     if unmarked:
         raise pytest.UsageError(f"mark these tests @pytest.mark.sim (they use object_sim): {', '.join(unmarked)}")
@@ -25,6 +26,18 @@ def object_sim():
     from vvlaps.sim import make_simulator
 
     sim = make_simulator("libero_object", 0)
+    yield sim
+    sim.close()
+
+
+@pytest.fixture(scope="module")
+def fast_object_sim():
+    """libero_object task 0 in the ``fast`` render mode, for tests of the search rather than of LIBERO's look: an
+    observation of two 32² cameras costs ~25 ms there against ~380 ms in ``exact`` (MSAA and full visual meshes
+    under llvmpipe, measured on 2 cores), and a search observes at every chunk."""
+    from vvlaps.sim import make_simulator
+
+    sim = make_simulator("libero_object", 0, render="fast")
     yield sim
     sim.close()
 

@@ -39,7 +39,9 @@ def assert_same(a, b) -> None:
 
 @pytest.mark.parametrize("suite", SUITES)
 def test_bit_exact_replay(suite):
-    sim = make_simulator(suite, 0)
+    # LIBERO's own look (``exact``) on its first suite; the others in ``fast``, which renders the same state with
+    # lighter meshes ~15x faster: what replays is the state, and their images are compared bit for bit all the same.
+    sim = make_simulator(suite, 0, render="exact" if suite == SUITES[0] else "fast")
     try:
         root = sim.reset(0)
         chunks = _chunks(seed=len(suite))

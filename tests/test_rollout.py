@@ -23,12 +23,12 @@ pytestmark = pytest.mark.sim
 
 
 @pytest.fixture
-def short_sim(object_sim):
+def short_sim(fast_object_sim):
     """libero_object task 0 with a 16-step limit: a whole planned episode takes seconds."""
-    saved = object_sim.task
-    object_sim.task = dataclasses.replace(saved, protocol=EvalProtocol(max_steps=16))
-    yield object_sim
-    object_sim.task = saved
+    saved = fast_object_sim.task
+    fast_object_sim.task = dataclasses.replace(saved, protocol=EvalProtocol(max_steps=16))
+    yield fast_object_sim
+    fast_object_sim.task = saved
 
 
 def test_hooks_see_every_decision_and_step_and_change_no_physics(object_sim):

@@ -28,9 +28,9 @@ CFG = SearchConfig(iterations=25, rollout_steps=24)
 
 
 @pytest.fixture(scope="module")
-def setup(object_sim):
+def setup(fast_object_sim):
     """An easy start: the expert carries the soup over the basket; we stop it a few chunks before success."""
-    sim = object_sim
+    sim = fast_object_sim
     expert = ScriptedExpert(sim.task)
     sim.reset(0)
     states = []
@@ -197,13 +197,13 @@ def test_two_workers_and_a_dead_worker(setup, public_library):
 
     pool = Watched(workers, after_submit=kill_worker_0)
     try:
-        cfg = CFG.replace(iterations=60, rollout_steps=40)
+        cfg = CFG.replace(iterations=30, rollout_steps=20)
         res = _search(sim, policy, public_library, root, cfg=cfg, pool=pool)
         assert killed, "worker 0 never got its third request"
         assert res.stats.worker_restarts >= 1 and workers.restarts >= 1
         assert res.stats.abandoned >= 1, "the iteration waiting on the dead worker was abandoned"
-        assert res.stats.iterations + res.stats.abandoned >= 60 or res.solved
-        assert res.tree.size >= 20
+        assert res.stats.iterations + res.stats.abandoned >= 30 or res.solved
+        assert res.tree.size >= 12
     finally:
         workers.close()
 

@@ -26,8 +26,8 @@ BASE = SearchConfig(iterations=6, rollout_steps=40, use_caches=False)
 
 
 @pytest.fixture(scope="module")
-def world(object_sim, public_library):
-    sim = object_sim
+def world(fast_object_sim, public_library):
+    sim = fast_object_sim
     policy = make_tiny_policy([sim.task.instruction])
     torch.manual_seed(0)
     head = ValueHead(readout_dim=policy.readout_dim, hidden=8)
