@@ -25,11 +25,13 @@ from vvlaps.value.config import ValueTrainConfig
 REQUIRED = {
     "train-policy": ["--data", "{IN}", "--out", "{DIR}"],
     "train-value": ["--data", "d.h5", "--out", "{DIR}"],
+    "refine-value": ["--policy", "compact", "--data", "{IN}", "--out", "{DIR}"],
     "collect": ["--out", "{FILE}"],
 }
 CONFIGS = {
     "train-policy": {TrainConfig, CompactConfig},
     "train-value": {ValueTrainConfig},
+    "refine-value": {ValueTrainConfig},
     "grid": {GridConfig},
     "collect": {CollectConfig},
 }
@@ -93,7 +95,8 @@ def test_every_flag_from_a_config_field_has_its_default_help_and_check(tmp_path)
     generated = _generated(build_parser())
     assert {c: {a.config_field[0] for a in acts} for c, acts in generated.items()} == CONFIGS
     fields_of = {cls: {f.name: f for f in dataclasses.fields(cls)} for cls in set().union(*CONFIGS.values())}
-    assert {a.dest for a in generated["train-value"]} == set(fields_of[ValueTrainConfig]), "every field a flag"
+    for command in ("train-value", "refine-value"):
+        assert {a.dest for a in generated[command]} == set(fields_of[ValueTrainConfig]), "every field a flag"
     assert {a.dest for a in generated["collect"]} == set(fields_of[CollectConfig]), "every field a flag"
     assert {a.dest for a in generated["grid"]} == set(fields_of[GridConfig]) - {
         "suite_tasks",
@@ -152,6 +155,9 @@ FLAGS = {
     "grid": "address allow-suite-mismatch backend budgets conditions config db dry-run init-states library limits "
     "max-steps name no-live policy preset progress-every render retries search search-preset search-workers seeds "
     "suites tasks threads tree-images trees value-head videos workers",
+    "refine-value": "balance balance-seed batch-size bins budget data episodes-per-task epochs head heldout hidden "
+    "library loss lr min-lr-ratio out policy preset reset-seed rounds search seed shuffle-targets sigma-ratio "
+    "split-seed suite target tasks workers",
     "collect": "allow-suite-mismatch episodes-per-state gamma gamma-per-decision init-states noise out policy render "
     "suite tasks workers",
 }

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from vvlaps.cli.args import input_file, output_dir, positive_int
-from vvlaps.cli.common import policy_spec
+from vvlaps.cli.args import input_file, nonneg_int, output_dir, positive_float, positive_int, search_option
+from vvlaps.cli.common import add_suite_flag, policy_spec
 from vvlaps.cli.fields import add_fields, from_args
 from vvlaps.policies.compact.config import CompactConfig, TrainConfig
 from vvlaps.value.config import ValueTrainConfig
@@ -80,6 +80,44 @@ def _cmd_value_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_refine_value(args: argparse.Namespace) -> int:
+    from vvlaps.sim.suites import ids_or_all, num_tasks
+    from vvlaps.value.refine import RefineSetup, refine_value
+
+    if args.budget is None:
+        from vvlaps.errors import ConfigError
+
+        raise ConfigError("refine-value needs a positive --budget in seconds per episode", "e.g. --budget 60")
+    setup = RefineSetup(
+        policy=policy_spec(args.policy),
+        suite=args.suite,
+        tasks=tuple(ids_or_all(args.tasks, num_tasks(args.suite), "task id")),
+        episodes_per_task=args.episodes_per_task,
+        budget_s=args.budget,
+        preset=args.preset,
+        search=tuple(args.search or ()),
+        target=args.target,
+        seed=args.reset_seed,
+        workers=args.workers,
+        library=args.library,
+    )
+    head = args.head
+    if head is None:
+        from vvlaps.policies.registry import default_value_head, make_policy
+        from vvlaps.sim.suites import get_task
+
+        head = default_value_head(make_policy(setup.policy, get_task(setup.suite, setup.tasks[0])))
+    cfg = from_args(ValueTrainConfig, args, VALUE_FLAGS)
+    rows = refine_value(setup, head, args.data, args.out, args.rounds, cfg, heldout=args.heldout)
+    last = rows[-1]
+    print(
+        f"refined {len(rows) - 1} round(s) in {args.out}: round {last['round']} head trained on "
+        f"{last['dataset']['train']} rows, val MSE ratio {last['val_mse_ratio']:.3f}, held-out AUROC "
+        f"{last['heldout_auroc'] if last['heldout_auroc'] is not None else 'n/a'}; table in {args.out}/refine.md"
+    )
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     tp = sub.add_parser("train-policy", help="behaviour-clone the compact VLA on LIBERO-layout demos (resumable)")
     tp.add_argument(
@@ -103,6 +141,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     tv.add_argument("--policy", help="check the readout dimension against this policy")
     add_fields(tv, ValueTrainConfig, VALUE_FLAGS)
     tv.set_defaults(func=_cmd_train_value)
+
+    rv = sub.add_parser(
+        "refine-value", help="retrain a value head on V-VLAPS's own search data, round by round (resumable)"
+    )
+    rv.add_argument("--policy", required=True, help="the VLA the searches plan with, e.g. compact:libero_object_weak")
+    rv.add_argument("--head", help="round 0's value head directory (default: the one shipped with the policy)")
+    rv.add_argument("--data", type=input_file, required=True, help="the `vvlaps collect` file round 0 learned from")
+    rv.add_argument("--out", type=output_dir, required=True, help="folder for the rounds; rerun the same to resume")
+    rv.add_argument("--rounds", type=positive_int, default=1, help="refinement rounds (default 1)")
+    add_suite_flag(rv)
+    rv.add_argument("--tasks", help="task ids, e.g. 0-9 (default: all)")
+    rv.add_argument(
+        "--episodes-per-task", type=positive_int, default=2, help="planned episodes per task and round (default 2)"
+    )
+    rv.add_argument("--budget", type=positive_float, help="wall seconds per planned episode, e.g. 60")
+    rv.add_argument("--preset", default="paper", help="search preset of the episodes (default paper)")
+    rv.add_argument("--search", nargs="*", type=search_option, metavar="KEY=VALUE", help="search overrides")
+    rv.add_argument("--library", help="action-chunk library (default: the policy's own)")
+    rv.add_argument(
+        "--target",
+        default="outcome",
+        choices=("outcome", "rollout", "backup"),
+        help="which observed return a node's row learns (default outcome: the nearest success found below it)",
+    )
+    rv.add_argument(
+        "--reset-seed", type=nonneg_int, default=0, help="first random-reset seed (each round offsets it)"
+    )
+    rv.add_argument("--workers", type=positive_int, default=2, help="episodes at once (default 2)")
+    rv.add_argument("--heldout", type=input_file, help="rollouts from init states no head saw (AUROC per round)")
+    add_fields(rv, ValueTrainConfig, VALUE_FLAGS)
+    rv.set_defaults(func=_cmd_refine_value)
 
     vr = sub.add_parser("value-report", help="value-head diagnostics: MSE, AUROC by step, spread, t-SNE")
     vr.add_argument("--head", required=True, help="value head directory")

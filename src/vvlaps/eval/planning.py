@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -143,6 +143,7 @@ def run_planned_episode(
     reset_seed: int | None = None,
     trees: str | Path | None = None,
     tree_images: int = 0,
+    searched: Callable[[SearchAgent], None] | None = None,
 ) -> EpisodeResult:
     """One episode: the wall budget covers every search and every executed step of the episode.
 
@@ -151,7 +152,9 @@ def run_planned_episode(
     before the deadline), the episode stops (``on_budget_exhausted=stop``) or the VLA acts reactively to the end
     (``vla``). ``reset_seed`` starts from a seeded random reset instead of ``init_state`` (then -1): validation.
     ``trees``: a directory for one tree record per decision, written after the episode (outside the budget), with
-    agentview thumbnails and chunk end-effector paths of each tree's first ``tree_images`` nodes.
+    agentview thumbnails and chunk end-effector paths of each tree's first ``tree_images`` nodes. ``searched``
+    is called with the episode's `SearchAgent` after the episode (every search kept, its caches in
+    ``agent.mcts.caches``), before the trees are written: `vvlaps refine-value` reads its rows there.
     """
     own_pool = pool is None
     pool = pool if pool is not None else make_pool(sim, workers)
@@ -167,7 +170,8 @@ def run_planned_episode(
     sim.observe(policy.cameras)
     warmup_s = warm_up(policy, policy_batch_sizes(cfg, getattr(pool, "size", workers)))
     t0 = time.perf_counter()
-    agent = SearchAgent(sim, policy, mcts, deadline=t0 + budget_s, keep_searches=trees is not None)
+    keep = trees is not None or searched is not None
+    agent = SearchAgent(sim, policy, mcts, deadline=t0 + budget_s, keep_searches=keep)
     if video is not None:
         video.capture(sim)
     try:
@@ -180,6 +184,10 @@ def run_planned_episode(
             pool.close()
     timed_out = planned.stopped == "deadline" or agent.timed_out
     decisions = agent.records
+    if searched is not None:
+        final = sim.snapshot()
+        searched(agent)
+        sim.restore(final)
     if trees is not None:
         final = sim.snapshot()
         agent.write_trees(trees, tree_images)
