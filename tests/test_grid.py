@@ -313,6 +313,17 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     ]
     assert roots and spread["root"]["n"] == len(roots) and spread["root"]["max"] == pytest.approx(max(roots))
 
+    # `vvlaps value-compare` reads the same store: the V-VLAPS rows' success and root spread
+    spec = tmp_path / "heads.json"
+    variant = {"name": "tiny", "head": str(art.value_head), "heldout": str(art.collect), "db": str(db)}
+    spec.write_text(json.dumps({"variants": [variant]}))
+    assert main(["value-compare", "--spec", str(spec), "--out", str(tmp_path / "cmp")]) == 0
+    (row,) = json.loads((tmp_path / "cmp" / "value_heads.json").read_text())["variants"]
+    vv = [r for r in rows if r["condition"] == "vvlaps"]
+    assert row["planned"]["episodes"] == 4 and row["planned"]["successes"] == sum(r["success"] for r in vv)
+    assert row["planned"]["root_spread_mean"] == pytest.approx(np.mean(roots))
+    assert "| tiny | mse | rebalance | last |" in (tmp_path / "cmp" / "value_heads.md").read_text()
+
 
 @pytest.mark.slow
 def test_failed_episodes_are_recorded_retried_and_run_by_the_next_invocation(art, tmp_path, capsys):

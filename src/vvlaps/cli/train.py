@@ -118,6 +118,14 @@ def _cmd_refine_value(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_value_compare(args: argparse.Namespace) -> int:
+    from vvlaps.value.compare import value_compare
+
+    rows = value_compare(args.spec, args.out)
+    print(f"{len(rows)} value-head variants compared; table in {args.out}/value_heads.md")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     tp = sub.add_parser("train-policy", help="behaviour-clone the compact VLA on LIBERO-layout demos (resumable)")
     tp.add_argument(
@@ -165,13 +173,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("outcome", "rollout", "backup"),
         help="which observed return a node's row learns (default outcome: the nearest success found below it)",
     )
-    rv.add_argument(
-        "--reset-seed", type=nonneg_int, default=0, help="first random-reset seed (each round offsets it)"
-    )
+    rv.add_argument("--reset-seed", type=nonneg_int, default=0, help="first random-reset seed (each round offsets it)")
     rv.add_argument("--workers", type=positive_int, default=2, help="episodes at once (default 2)")
     rv.add_argument("--heldout", type=input_file, help="rollouts from init states no head saw (AUROC per round)")
     add_fields(rv, ValueTrainConfig, VALUE_FLAGS)
     rv.set_defaults(func=_cmd_refine_value)
+
+    vc = sub.add_parser("value-compare", help="one table over value-head variants (MSE, AUROC by step, V-VLAPS)")
+    vc.add_argument(
+        "--spec",
+        type=input_file,
+        required=True,
+        help='JSON: {"variants": [{"name": N, "head": DIR, "heldout": F.h5, "db": GRID.sqlite (optional)}]}',
+    )
+    vc.add_argument("--out", type=output_dir, required=True, help="folder for value_heads.md and value_heads.json")
+    vc.set_defaults(func=_cmd_value_compare)
 
     vr = sub.add_parser("value-report", help="value-head diagnostics: MSE, AUROC by step, spread, t-SNE")
     vr.add_argument("--head", required=True, help="value head directory")

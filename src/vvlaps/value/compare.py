@@ -1,0 +1,161 @@
+"""`vvlaps value-compare`: one table over value-head variants (paper MSE, HL-Gauss, refined rounds, readouts).
+
+Per variant: the training record's val MSE against the constant predictor; AUROC for eventual success on
+held-out rollouts (init states the head never saw), overall and by decision step; and, when a grid store of
+V-VLAPS episodes searched with the head is given, the planned success with its Wilson interval, root-level
+timeouts, and Q_θ among the root's children (mean spread, and the range over all searches).
+
+The spec is a JSON file: ``{"variants": [{"name": ..., "head": DIR, "heldout": F.h5, "db": F.sqlite?}, ...]}``;
+a variant's held-out rollouts must carry the readout option its head was trained on.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vvlaps.errors import ConfigError
+
+STEP_COLUMNS = ("0-9", "10-19", "20-29", "30-39")  # decision-step bins of `value.report.auroc_by_step` shown
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    head: str
+    heldout: str
+    db: str | None = None
+
+
+def load_spec(path: str | Path) -> list[Variant]:
+    path = Path(path)
+    try:
+        spec = json.loads(path.read_text())
+        variants = [Variant(**v) for v in spec["variants"]]
+    except FileNotFoundError:
+        raise ConfigError(f"no comparison spec at {path}", "write one: see `vvlaps value-compare --help`") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(
+            f"{path} is not a comparison spec ({exc})", 'use {"variants": [{"name", "head", "heldout", "db"?}]}'
+        ) from None
+    for v in variants:
+        for what, p in (("head", Path(v.head) / "value_head.json"), ("heldout", Path(v.heldout))):
+            if not p.is_file():
+                raise ConfigError(f"variant {v.name!r}: no {what} at {p}", "fix the path in the spec")
+        if v.db is not None and not Path(v.db).is_file():
+            raise ConfigError(f"variant {v.name!r}: no grid store at {v.db}", "run its grid or drop the db key")
+    return variants
+
+
+def planned(db: str) -> dict[str, Any]:
+    """V-VLAPS episodes of a grid store: success, root-level timeouts, and the root children's Q_θ."""
+    from vvlaps.report.aggregate import wilson
+    from vvlaps.store import ResultStore
+
+    with ResultStore(db) as store:
+        rows = [r for r in store.episodes() if r["condition"] == "vvlaps"]
+    k, n = sum(r["success"] for r in rows), len(rows)
+    spreads, lows, highs = [], [], []
+    for r in rows:
+        for d in r["decision_stats"]:
+            s = d.get("value_spread") or {}
+            if s.get("root") is not None:
+                spreads.append(s["root"])
+            if s.get("root_min") is not None:
+                lows.append(s["root_min"])
+                highs.append(s["root_max"])
+    return {
+        "episodes": n,
+        "successes": k,
+        "wilson95": wilson(k, n),
+        "budgets": sorted({r["budget_s"] for r in rows}),
+        "root_level_timeouts": sum(r["root_level_timeout"] for r in rows),
+        "root_spread_mean": float(np.mean(spreads)) if spreads else None,
+        "root_q_range": [float(min(lows)), float(max(highs))] if lows else None,
+    }
+
+
+def variant_row(v: Variant) -> dict[str, Any]:
+    from vvlaps.value import load_value_head
+    from vvlaps.value.dataset import load_value_data
+    from vvlaps.value.report import auroc, auroc_by_step
+
+    head = load_value_head(v.head)
+    held = load_value_data(v.heldout)
+    trained_on = head.meta.get("readout_layers", "last")
+    if held.attrs.get("readout_layers", "last") != trained_on or held.readouts.shape[1] != head.readout_dim:
+        raise ConfigError(
+            f"variant {v.name!r}: its head reads readout={trained_on} ({head.readout_dim}-d) features but "
+            f"{v.heldout} holds readout={held.attrs.get('readout_layers', 'last')} ({held.readouts.shape[1]}-d)",
+            "collect the held-out rollouts with the head's readout option",
+        )
+    rec = head.meta.get("training") or {}
+    cfg = rec.get("train_config") or {}
+    pred = head(held.readouts)
+    by_step = {r["steps"]: r["auroc"] for r in auroc_by_step(pred, held)}
+    return {
+        "name": v.name,
+        "head": v.head,
+        "loss": cfg.get("loss", "mse"),
+        "balance": cfg.get("balance", "rebalance"),
+        "readout": trained_on,
+        "refined_round": (head.meta.get("refined") or {}).get("round", 0),
+        "train_rows": (rec.get("dataset") or {}).get("train"),
+        "val_mse": rec.get("val_mse"),
+        "val_mse_constant": rec.get("val_mse_constant"),
+        "val_mse_ratio": rec.get("val_mse_ratio"),
+        "heldout": v.heldout,
+        "heldout_rows": len(held),
+        "heldout_auroc": auroc(pred, held.success),
+        "heldout_auroc_by_step": by_step,
+        "planned": planned(v.db) if v.db else None,
+    }
+
+
+def _f(x: Any, digits: int = 3) -> str:
+    return "—" if x is None else f"{x:.{digits}f}"
+
+
+def compare_markdown(rows: list[dict[str, Any]]) -> str:
+    steps = " | ".join(f"AUROC {s}" for s in STEP_COLUMNS)
+    lines = [
+        f"| variant | loss | balance | readout | train rows | val MSE / constant | held-out AUROC | {steps} "
+        "| V-VLAPS success [95 % CI] | root-level timeouts | root Q spread | root Q range |",
+        "|" + " --- |" * (12 + len(STEP_COLUMNS)),
+    ]
+    for r in rows:
+        p = r["planned"]
+        if p:
+            lo, hi = p["wilson95"]
+            pct = 100 * p["successes"] / max(p["episodes"], 1)
+            success = f"{p['successes']}/{p['episodes']} = {pct:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+            timeouts, spread = str(p["root_level_timeouts"]), _f(p["root_spread_mean"])
+            q = "—" if p["root_q_range"] is None else f"{p['root_q_range'][0]:.2f} … {p['root_q_range'][1]:.2f}"
+        else:
+            success = timeouts = spread = q = "not run"
+        ratio = f"{_f(r['val_mse'])} / {_f(r['val_mse_constant'])} ({_f(r['val_mse_ratio'], 2)})"
+        by_step = " | ".join(_f(r["heldout_auroc_by_step"].get(s), 2) for s in STEP_COLUMNS)
+        lines.append(
+            f"| {r['name']} | {r['loss']} | {r['balance']} | {r['readout']} | {r['train_rows']} | {ratio} | "
+            f"{_f(r['heldout_auroc'])} | {by_step} | {success} | {timeouts} | {spread} | {q} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def value_compare(spec: str | Path, out: str | Path) -> list[dict[str, Any]]:
+    """Write ``value_heads.json`` and ``value_heads.md`` in ``out``; every variant is checked before any is read."""
+    from vvlaps.io import atomic_path, write_json
+    from vvlaps.provenance import provenance
+
+    variants = load_spec(spec)
+    rows = [variant_row(v) for v in variants]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "value_heads.json", {"variants": rows, "spec": str(spec), "provenance": provenance()})
+    with atomic_path(out / "value_heads.md") as tmp:
+        tmp.write_text(compare_markdown(rows))
+    return rows

@@ -1,0 +1,85 @@
+"""`vvlaps value-compare` without the simulator: held-out AUROC of real (tiny) heads, and its bad inputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from vvlaps.cli import main
+from vvlaps.value.dataset import load_value_data, prepare
+from vvlaps.value.refine import write_rows
+from vvlaps.value.train import ValueTrainConfig, train_value_head
+
+
+def _rows(path, n: int = 600, d: int = 8, seed: int = 0, readout: str = "last"):
+    """Rows whose eventual success is written in readout coordinate 0 (so a trained head ranks them)."""
+    rng = np.random.default_rng(seed)
+    success = rng.random(n) < 0.3
+    x = rng.normal(size=(n, d)).astype(np.float32)
+    x[:, 0] = np.where(success, 1.0, -1.0) + 0.5 * rng.normal(size=n)
+    cols = {
+        "readouts": x, "G": np.where(success, 0.9, 0.0), "step": np.arange(n) % 35, "steps_to_end": np.zeros(n),
+        "task": np.zeros(n), "init_state": np.full(n, 1), "episode": np.arange(n) // 20, "success": success,
+    }  # fmt: skip
+    write_rows(path, cols, {"suite": "libero_object", "policy": "p", "gamma": 0.99, "readout_layers": readout})
+    return path
+
+
+def _head(tmp_path, name: str, **cfg):
+    data = load_value_data(_rows(tmp_path / f"{name}.h5", seed=1))
+    head, _ = train_value_head(prepare(data), ValueTrainConfig(hidden=16, epochs=30, lr=3e-3, **cfg), progress=False)
+    from vvlaps.value import save_value_head
+
+    save_value_head(tmp_path / name, head)
+    return tmp_path / name
+
+
+def _cli(capsys, *argv):
+    try:
+        rc = main(list(argv))
+    except SystemExit as exc:
+        rc = exc.code
+    return rc, capsys.readouterr()
+
+
+def test_the_table_ranks_held_out_rollouts_per_variant(tmp_path, capsys):
+    held = _rows(tmp_path / "held.h5", seed=2)
+    mse, gauss = _head(tmp_path, "mse"), _head(tmp_path, "gauss", loss="hl-gauss", bins=21)
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"variants": [
+        {"name": "paper MSE", "head": str(mse), "heldout": str(held)},
+        {"name": "HL-Gauss", "head": str(gauss), "heldout": str(held)},
+    ]}))  # fmt: skip
+    rc, out = _cli(capsys, "value-compare", "--spec", str(spec), "--out", str(tmp_path / "cmp"))
+    assert rc == 0, out.err
+    rows = json.loads((tmp_path / "cmp" / "value_heads.json").read_text())["variants"]
+    assert [r["loss"] for r in rows] == ["mse", "hl-gauss"]
+    for r in rows:
+        assert r["heldout_auroc"] > 0.9 and r["heldout_rows"] == 600 and r["planned"] is None
+        assert set(r["heldout_auroc_by_step"]) >= {"0-9", "10-19", "20-29", "30-39"}
+    md = (tmp_path / "cmp" / "value_heads.md").read_text()
+    assert md.count("\n") == 4 and "| HL-Gauss | hl-gauss | rebalance | last |" in md and "not run" in md
+
+
+def test_bad_specs_fail_in_one_line(tmp_path, capsys):
+    head = _head(tmp_path, "mse")
+    concat = _rows(tmp_path / "concat.h5", readout="concat")
+    cases = [
+        ("not json", "is not a comparison spec"),
+        (json.dumps({"variants": [{"name": "a", "head": str(tmp_path / "nope"), "heldout": str(concat)}]}), "no head"),
+        (json.dumps({"variants": [{"name": "a", "head": str(head), "heldout": str(concat)}]}), "readout=last"),
+        (json.dumps({"variants": [{"name": "a", "head": str(head), "heldout": str(concat), "db": "x.sqlite"}]}),
+         "no grid store"),
+    ]  # fmt: skip
+    for text, fragment in cases:
+        spec = tmp_path / "spec.json"
+        spec.write_text(text)
+        rc, out = _cli(capsys, "value-compare", "--spec", str(spec), "--out", str(tmp_path / "cmp"))
+        assert rc == 2 and fragment in out.err and out.err.count("\n") == 1, out.err
+    assert not (tmp_path / "cmp").exists(), "nothing is written for a refused comparison"
+
+
+def test_a_missing_spec_is_refused_by_the_flag(tmp_path, capsys):
+    rc, out = _cli(capsys, "value-compare", "--spec", str(tmp_path / "none.json"), "--out", str(tmp_path / "o"))
+    assert rc == 2 and "--spec" in out.err
