@@ -145,3 +145,27 @@ def test_first_observation_equals_a_render_of_its_state(object_sim, start):
     for cam in first.images:
         np.testing.assert_array_equal(first.images[cam], again.images[cam], err_msg=cam)
     np.testing.assert_array_equal(first.ee_pos, again.ee_pos)
+
+
+def test_a_simulator_that_only_restores_renders_as_the_episodes():
+    """A search worker builds its env and only ever restores snapshots into it: its view of a state must be the
+    episode's. A never-reset env restores the physics exactly but renders the wrist camera differently, so the
+    first restore resets it (negative control: skipping that reset changes the wrist image)."""
+    from vvlaps.sim.types import CameraSpec
+
+    cams = (CameraSpec("agentview", 32, 32), CameraSpec("robot0_eye_in_hand", 32, 32))
+    chunk = np.tile([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0], (4, 1))
+    episode = make_simulator("libero_object", 0, render="fast")
+    worker = make_simulator("libero_object", 0, render="fast")
+    control = make_simulator("libero_object", 0, render="fast")
+    try:
+        root = episode.reset(2)
+        want = replay(episode, root, [chunk], cams)[0]
+        assert_same(replay(worker, root, [chunk], cams), [want])
+        control._was_reset = True  # what a worker did before: restore into the built, never-reset env
+        got = replay(control, root, [chunk], cams)[0]
+        assert got.state == want.state, "the physics replays either way"
+        assert not np.array_equal(got.images["robot0_eye_in_hand"], want.images["robot0_eye_in_hand"])
+    finally:
+        for sim in (episode, worker, control):
+            sim.close()

@@ -208,6 +208,29 @@ def test_two_workers_and_a_dead_worker(setup, public_library):
         workers.close()
 
 
+def test_a_worker_that_runs_the_policy_gives_the_same_search(setup, public_library, one_torch_thread):
+    """`ProcessPool(make_policy=...)`: the worker rebuilds the policy (here from the pickled in-memory checkpoint)
+    and answers it at every state it reaches; with one worker the search is the in-process one, node for node."""
+    from vvlaps.search.pool import worker_policy_factory
+
+    sim, policy, _ = setup
+    root = sim.reset(2)
+    cfg = CFG.replace(iterations=6)
+    here = _search(sim, policy, public_library, root, cfg=cfg, seed=4)
+    workers = ProcessPool(sim.task, 1, render=sim.render_mode, make_policy=worker_policy_factory(policy))
+    try:
+        there = _search(sim, policy, public_library, root, cfg=cfg, seed=4, pool=workers)
+    finally:
+        workers.close()
+    n = here.tree.size
+    assert there.tree.size == n > 3
+    np.testing.assert_array_equal(here.actions, there.actions)
+    np.testing.assert_array_equal(here.tree.visits[:n], there.tree.visits[:n])
+    np.testing.assert_array_equal(here.tree.vla_chunk[:n], there.tree.vla_chunk[:n])
+    assert there.stats.policy_calls == 1, "the parent's policy was called for the root only"
+    assert there.stats.policy_evals == here.stats.policy_evals
+
+
 def test_tree_thumbnails_are_renders_of_their_nodes_snapshots(setup, public_library):
     """`--tree-images`: each thumbnail decodes to exactly the agentview at its node's state (PNG is lossless);
     a negative control: two nodes whose states differ do not share a thumbnail."""

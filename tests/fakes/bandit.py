@@ -94,12 +94,17 @@ class ChainWorld:
             state=state,
         )
 
-    def serve(self, req: StepRequest) -> StepReply:
-        """What a worker does for one request (`vvlaps.search.pool.serve` on this world)."""
+    def serve(self, req: StepRequest, policy=None) -> StepReply:
+        """What a worker does for one request (`vvlaps.search.pool.serve` on this world); with ``policy``, the
+        worker's policy output replaces the observation, as in a `ProcessPool` given a policy factory."""
         nxt, steps = self.step(req.state, req.chunk)
         done = self.done(nxt)
         obs = self.observe(nxt) if req.observe and not done else None
-        return StepReply(nxt, steps, nxt.success, done, obs, sim_s=0.0, render_s=0.0)
+        policy_out = None
+        if policy is not None and obs is not None:
+            out = policy.act([obs], INSTRUCTION)
+            policy_out, obs = (out.chunks[0], out.readouts[0]), None
+        return StepReply(nxt, steps, nxt.success, done, obs, sim_s=0.0, render_s=0.0, policy_out=policy_out)
 
     def replay(self, state: SimState, actions: np.ndarray) -> tuple[SimState, int]:
         """Execute a whole plan from ``state`` (what an episode does with a solved search's actions)."""
@@ -119,6 +124,7 @@ class ChainPool:
     world: ChainWorld
     size: int = 1
     die_at: frozenset[int] = frozenset()
+    policy: ChainPolicy | None = None  # the workers' own policy (`ProcessPool(make_policy=...)`)
     submitted: int = 0
     restarts: int = 0
     max_in_flight: int = 0
@@ -137,7 +143,7 @@ class ChainPool:
             self._dead.add(slot)
             self._pending.append((slot, WorkerDied(f"worker {slot} died at request {n}")))
         else:
-            self._pending.append((slot, self.world.serve(req)))
+            self._pending.append((slot, self.world.serve(req, self.policy)))
         self.max_in_flight = max(self.max_in_flight, len(self._pending))
 
     def poll(self, timeout: float = 0.0) -> list[tuple[int, StepReply | Exception]]:

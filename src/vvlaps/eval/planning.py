@@ -18,20 +18,22 @@ from vvlaps.search.cache import SearchCaches
 from vvlaps.search.config import SearchConfig
 from vvlaps.search.library import ChunkLibrary
 from vvlaps.search.mcts import MCTS
-from vvlaps.search.pool import InProcessPool, ProcessPool
+from vvlaps.search.pool import InProcessPool, ProcessPool, worker_policy_factory
 from vvlaps.search.stats import SearchResult
 from vvlaps.search.tree import Tree, reroot
 from vvlaps.sim.state import SimState
 from vvlaps.sim.types import Observation
 
 
-def make_pool(sim, workers: int):
+def make_pool(sim, workers: int, policy=None):
     """``workers == 1``: search in the episode's own simulator (it is restored after each search). With worker
-    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned."""
+    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned, and
+    a policy that can be rebuilt in a worker (`worker_policy_factory`) runs there, at the states it reaches."""
     if workers == 1:
         return InProcessPool(sim)
     pin_torch_threads(driver_threads(workers))
-    return ProcessPool(sim.task, workers, sim.render_mode)
+    factory = worker_policy_factory(policy) if policy is not None else None
+    return ProcessPool(sim.task, workers, sim.render_mode, make_policy=factory)
 
 
 class SearchAgent:
@@ -157,7 +159,7 @@ def run_planned_episode(
     ``agent.mcts.caches``), before the trees are written: `vvlaps refine-value` reads its rows there.
     """
     own_pool = pool is None
-    pool = pool if pool is not None else make_pool(sim, workers)
+    pool = pool if pool is not None else make_pool(sim, workers, policy)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
     condition = condition or ("vvlaps" if value_fn is not None else "vlaps")
     if reset_seed is None:

@@ -60,7 +60,7 @@ def rollout(model: SearchModel, spec: _Rollout, state: SimState, entry: PolicyEn
             break
         if k >= spec.steps and not spec.bootstrap:
             break
-        at = yield from model.policy_at(rep)
+        at = yield from model.policy_at(rep, stats)
         if k >= spec.steps:  # the horizon: bootstrap with the head's value of where the rollout got to
             ret = _discounted_value(spec.gamma, k, at.value)
             break

@@ -128,7 +128,7 @@ class MCTS:
         elif rep.done:
             ret, solution = 0.0, None
         else:
-            entry = yield from self.model.policy_at(rep)
+            entry = yield from self.model.policy_at(rep, stats)
             leaf = yield from self.leaf(self.model, rep.state, entry, stats)
             ret, solution = leaf.ret, (None if leaf.actions is None else [*tree.chunks_to(v), chunk, *leaf.actions])
         child = tree.add_node(rep.state, v, k, success=rep.success, terminal=rep.done, steps=rep.steps)
@@ -143,7 +143,7 @@ class MCTS:
         reps = []
         for k in range(n):
             reps.append((yield from self.model.step(tree.states[v], tree.cand[v, k], stats)))
-        entries = yield from self.model.policy_at_all(reps)
+        entries = yield from self.model.policy_at_all(reps, stats)
         kids = []
         for k, (rep, entry) in enumerate(zip(reps, entries, strict=True)):
             child = tree.add_node(rep.state, v, k, success=rep.success, terminal=rep.done, steps=rep.steps)

@@ -103,22 +103,45 @@ class SearchModel:
         stats.sim_steps += rep.steps
         stats.time["sim"] += rep.sim_s
         stats.time["render"] += rep.render_s
-        self.caches.transitions.put(key, dataclasses.replace(rep, obs=None))  # images would fill the memory
+        # images would fill the memory; a worker's policy output goes to the policy cache (`policy_at`)
+        self.caches.transitions.put(key, dataclasses.replace(rep, obs=None, policy_out=None))
         return rep
 
-    def policy_at(self, rep: StepReply) -> Coroutine:
-        """The `PolicyEntry` at a reply's state: from the cache, or one policy call."""
+    def from_worker(self, rep: StepReply, stats: SearchStats) -> PolicyEntry:
+        """The `PolicyEntry` of a reply whose worker ran the policy (``rep.policy_out``), valued here."""
+        digest = rep.state.digest()
+        hit = self.caches.policy.get(digest)
+        if hit is not None:
+            stats.policy_cache_hits += 1
+            return hit
+        chunk, readout = rep.policy_out  # type: ignore[misc]
+        stats.policy_evals += 1
+        stats.time["policy"] += rep.policy_s
+        value = math.nan
+        if self.value_fn is not None:
+            (value,) = self._values(readout[None], stats)
+        entry = PolicyEntry(chunk, readout, float(value))
+        self.caches.policy.put(digest, entry)
+        return entry
+
+    def policy_at(self, rep: StepReply, stats: SearchStats) -> Coroutine:
+        """The `PolicyEntry` at a reply's state: from its worker, from the cache, or one policy call."""
+        if rep.policy_out is not None:
+            return self.from_worker(rep, stats)
         if rep.obs is None:
             return self.caches.policy.get(rep.state.digest())
         (entry,) = yield PolicyCall(((rep.state, rep.obs),))
         return entry
 
-    def policy_at_all(self, reps: Sequence[StepReply]) -> Coroutine:
+    def policy_at_all(self, reps: Sequence[StepReply], stats: SearchStats) -> Coroutine:
         """`policy_at` for several replies in one policy call (None for terminal replies)."""
-        asked = [i for i, r in enumerate(reps) if not (r.success or r.done) and r.obs is not None]
         out: list[PolicyEntry | None] = [
             None if (r.success or r.done) else self.caches.policy.get(r.state.digest()) for r in reps
         ]
+        for i, r in enumerate(reps):
+            if not (r.success or r.done) and r.policy_out is not None:
+                out[i] = self.from_worker(r, stats)
+        asked = [i for i, r in enumerate(reps) if not (r.success or r.done) and r.obs is not None]
         if asked:
             entries = yield PolicyCall(tuple((reps[i].state, reps[i].obs) for i in asked))
             for i, e in zip(asked, entries, strict=True):

@@ -1,8 +1,11 @@
 """Simulator workers for the search: one in-process simulator, or spawned processes that each own an env.
 
-The tree and the policy live in the parent; a worker only restores a snapshot, steps a chunk and (when asked)
-renders the policy's cameras. Every request carries its start state, so any worker can serve any request and a
-replaced worker needs nothing but its (lazily built) env.
+The tree lives in the parent; a worker restores a snapshot, steps a chunk and (when asked) renders the policy's
+cameras. A `ProcessPool` given a policy factory also runs the policy in each worker on the observation it has
+just rendered, and replies with the chunk and readout instead of the images: the parent's one batched policy
+call between a reply and the next request is what kept two workers below twice one worker's throughput on two
+cores (each waited on it; measured 1.76x). Every request carries its start state, so any worker can serve any
+request and a replaced worker needs nothing but its (lazily built) env and policy.
 """
 
 from __future__ import annotations
@@ -38,14 +41,26 @@ class StepReply:
     obs: Observation | None
     sim_s: float
     render_s: float
+    # The worker's policy at the reached state (chunk float32[H, 7], readout float32[D]), in place of ``obs``.
+    policy_out: tuple[np.ndarray, np.ndarray] | None = None
+    policy_s: float = 0.0
 
 
 class WorkerDied(Exception):
     pass
 
 
-def serve(sim, req: StepRequest) -> StepReply:
-    """What a worker does for one request (also used in-process)."""
+def worker_policy_factory(policy):
+    """A picklable callable that rebuilds ``policy`` in a worker process, or None where it cannot (then the
+    parent keeps answering the policy): policies opt in with a ``worker_factory()`` method."""
+    make = getattr(policy, "worker_factory", None)
+    return make() if callable(make) else None
+
+
+def serve(sim, req: StepRequest, policy=None, instruction: str = "", known=None) -> StepReply:
+    """What a worker does for one request (also used in-process); with ``policy``, its output at the reached state
+    comes back instead of the observation (from ``known``, the worker's own digest -> output cache, when the
+    worker has met the state before: a search reaches many states more than once)."""
     t0 = time.perf_counter()
     sim.restore(req.state)
     render_s = 0.0
@@ -71,12 +86,22 @@ def serve(sim, req: StepRequest) -> StepReply:
         steps, success, done = res.steps, res.success, res.done
     state = sim.snapshot()
     sim_s = time.perf_counter() - t0 - render_s
-    obs = None
+    obs, policy_out, policy_s = None, None, 0.0
     if req.observe and not done:
         r0 = time.perf_counter()
         obs = sim.observe(req.cameras)
         render_s += time.perf_counter() - r0
-    return StepReply(state, steps, success, done, obs, sim_s, render_s)
+        if policy is not None:
+            p0 = time.perf_counter()
+            digest = state.digest()
+            policy_out = known.get(digest) if known is not None else None
+            if policy_out is None:
+                out = policy.act([obs], instruction)
+                policy_out = (out.chunks[0], out.readouts[0])
+                if known is not None:
+                    known.put(digest, policy_out)
+            obs, policy_s = None, time.perf_counter() - p0
+    return StepReply(state, steps, success, done, obs, sim_s, render_s, policy_out, policy_s)
 
 
 class InProcessPool:
@@ -106,10 +131,15 @@ class InProcessPool:
         pass
 
 
-def _worker_main(conn: Connection, task, render: str) -> None:
+def _worker_main(conn: Connection, task, render: str, make_policy=None) -> None:
+    from vvlaps.search.cache import LRU
     from vvlaps.sim.libero import LiberoSimulator
 
-    sim = None
+    sim, policy, known = None, None, LRU(4096)  # ~3 KB an entry for a 768-d readout
+    if make_policy is not None:
+        import torch
+
+        torch.set_num_threads(1)  # one core per worker: more threads would spin against the other workers
     try:
         while True:
             req = conn.recv()
@@ -117,7 +147,8 @@ def _worker_main(conn: Connection, task, render: str) -> None:
                 break
             if sim is None:  # built lazily: a replacement worker costs nothing until it is used
                 sim = LiberoSimulator(task, render=render)  # the same task, protocol included
-            conn.send(serve(sim, req))
+                policy = make_policy() if make_policy is not None else None
+            conn.send(serve(sim, req, policy, task.instruction, known))
     except (EOFError, KeyboardInterrupt):
         pass
     finally:
@@ -126,10 +157,14 @@ def _worker_main(conn: Connection, task, render: str) -> None:
 
 
 class ProcessPool:
-    """``n`` spawned worker processes (spawn: GL contexts and robosuite globals do not survive a fork)."""
+    """``n`` spawned worker processes (spawn: GL contexts and robosuite globals do not survive a fork).
 
-    def __init__(self, task, n: int, render: str = "exact") -> None:
-        self.task, self.render, self.size = task, render, n
+    ``make_policy``: a picklable zero-argument callable that builds, in each worker, a policy giving the same
+    outputs as the search's (`worker_policy_factory`); the workers then answer the policy at every state they
+    reach."""
+
+    def __init__(self, task, n: int, render: str = "exact", make_policy=None) -> None:
+        self.task, self.render, self.size, self.make_policy = task, render, n, make_policy
         self._ctx = mp.get_context("spawn")
         self._procs: list = [None] * n
         self._conns: list[Connection | None] = [None] * n
@@ -140,7 +175,8 @@ class ProcessPool:
 
     def _start(self, slot: int) -> None:
         parent, child = self._ctx.Pipe()
-        p = self._ctx.Process(target=_worker_main, args=(child, self.task, self.render), daemon=True)
+        args = (child, self.task, self.render, self.make_policy)
+        p = self._ctx.Process(target=_worker_main, args=args, daemon=True)
         p.start()
         child.close()
         self._procs[slot], self._conns[slot] = p, parent

@@ -92,6 +92,10 @@ class LiberoSimulator:
         self._arm = None  # the ArmControl of the current env's controller (`stepping.arm_control`)
         self._wrapper = None  # libero ControlEnv, built on first use
         self._render_ctx = None
+        # Whether the env has been reset since it was built: a built env restores a state's physics exactly but,
+        # never reset, renders the wrist camera differently (measured: up to 138 grey levels on libero_object in
+        # a search worker, which only ever restores), so the first restore resets it first.
+        self._was_reset = False
         self._fixture_home: list[tuple[int, np.ndarray, np.ndarray]] = []  # set by _build
         self._success = False
         _LIVE.add(self)
@@ -138,6 +142,7 @@ class LiberoSimulator:
         if self._wrapper is not None:
             self._wrapper.env.sim._render_context_offscreen = None
             self._wrapper = None
+            self._was_reset = False
 
     def __del__(self) -> None:
         # Free the GL context while the EGL display is still up: robosuite's own __del__ runs at interpreter
@@ -190,6 +195,7 @@ class LiberoSimulator:
         env.robots[0].gripper.current_action = np.zeros(env.robots[0].gripper.dof)
         env.timestep, env.cur_time, env.done = 0, 0.0, False
         self._success = False
+        self._was_reset = True
 
     def _wait(self) -> SimState:
         proto = self.task.protocol
@@ -219,6 +225,8 @@ class LiberoSimulator:
     def snapshot(self) -> SimState:
         import mujoco
 
+        if not self._was_reset:
+            self._reset_env(self.layout_seed)
         env = self.env
         m, d = env.sim.model._model, env.sim.data._data
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -247,6 +255,8 @@ class LiberoSimulator:
                 f"a snapshot of {state.task_key} cannot be restored into {self.task.key}",
                 "restore states only into a simulator of the task they were taken in",
             )
+        if not self._was_reset:
+            self._reset_env(self.layout_seed)
         env = self.env
         m, d = env.sim.model._model, env.sim.data._data
         spec = mujoco.mjtState.mjSTATE_INTEGRATION

@@ -71,6 +71,17 @@ class CompactPolicy:
         if threads:
             torch.set_num_threads(threads)
 
+    def worker_factory(self):
+        """What a search worker process calls to build this same policy (`search.pool.ProcessPool`): from the
+        checkpoint directory, or from the in-memory checkpoint (pickled) when there is none."""
+        import functools
+
+        if self.checkpoint_dir is not None:
+            return functools.partial(CompactPolicy.load, self.checkpoint_dir, self.readout_layers)
+        return functools.partial(
+            CompactPolicy, self.ckpt, self.name.split(",readout=")[0], None, None, self.readout_layers
+        )
+
     @classmethod
     def load(cls, path: str | Path, readout_layers: str = "last") -> CompactPolicy:
         path = Path(path)
