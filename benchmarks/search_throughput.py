@@ -126,7 +126,7 @@ def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, s
 
     from vvlaps.runtime.workers import driver_threads
     from vvlaps.search.mcts import MCTS
-    from vvlaps.search.pool import InProcessPool, ProcessPool
+    from vvlaps.search.pool import InProcessPool, ProcessPool, worker_policy_factory
     from vvlaps.sim.libero import LiberoSimulator
 
     sim = LiberoSimulator(task, render=render)
@@ -137,7 +137,8 @@ def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, s
         pool = InProcessPool(sim)
     else:
         torch.set_num_threads(driver_threads(workers))  # as `vvlaps run --workers N` runs (eval.planning.make_pool)
-        pool = ProcessPool(task, workers, render)
+        # as eval.planning.make_pool builds it: the workers run the policy themselves where it can be rebuilt there
+        pool = ProcessPool(task, workers, render, make_policy=worker_policy_factory(policy))
         pool.warm_up(root, policy.cameras)  # build the workers' envs and GL contexts outside the timed window
     mcts = MCTS(policy, library, cfg, pool, seed=seed)
     t0 = time.perf_counter()
