@@ -12,7 +12,7 @@ from vvlaps.value.refine import write_rows
 from vvlaps.value.train import ValueTrainConfig, train_value_head
 
 
-def _rows(path, n: int = 600, d: int = 8, seed: int = 0, readout: str = "last"):
+def _rows(path, n: int = 400, d: int = 8, seed: int = 0, readout: str = "last"):
     """Rows whose eventual success is written in readout coordinate 0 (so a trained head ranks them)."""
     rng = np.random.default_rng(seed)
     success = rng.random(n) < 0.3
@@ -28,7 +28,7 @@ def _rows(path, n: int = 600, d: int = 8, seed: int = 0, readout: str = "last"):
 
 def _head(tmp_path, name: str, **cfg):
     data = load_value_data(_rows(tmp_path / f"{name}.h5", seed=1))
-    head, _ = train_value_head(prepare(data), ValueTrainConfig(hidden=16, epochs=30, lr=3e-3, **cfg), progress=False)
+    head, _ = train_value_head(prepare(data), ValueTrainConfig(hidden=8, epochs=40, lr=1e-2, **cfg), progress=False)
     from vvlaps.value import save_value_head
 
     save_value_head(tmp_path / name, head)
@@ -43,7 +43,7 @@ def _cli(capsys, *argv):
     return rc, capsys.readouterr()
 
 
-def test_the_table_ranks_held_out_rollouts_per_variant(tmp_path, capsys):
+def test_the_table_ranks_held_out_rollouts_per_variant(tmp_path, capsys, one_torch_thread):
     held = _rows(tmp_path / "held.h5", seed=2)
     mse, gauss = _head(tmp_path, "mse"), _head(tmp_path, "gauss", loss="hl-gauss", bins=21)
     spec = tmp_path / "spec.json"
@@ -56,13 +56,13 @@ def test_the_table_ranks_held_out_rollouts_per_variant(tmp_path, capsys):
     rows = json.loads((tmp_path / "cmp" / "value_heads.json").read_text())["variants"]
     assert [r["loss"] for r in rows] == ["mse", "hl-gauss"]
     for r in rows:
-        assert r["heldout_auroc"] > 0.9 and r["heldout_rows"] == 600 and r["planned"] is None
+        assert r["heldout_auroc"] > 0.9 and r["heldout_rows"] == 400 and r["planned"] is None
         assert set(r["heldout_auroc_by_step"]) >= {"0-9", "10-19", "20-29", "30-39"}
     md = (tmp_path / "cmp" / "value_heads.md").read_text()
     assert md.count("\n") == 4 and "| HL-Gauss | hl-gauss | rebalance | last |" in md and "not run" in md
 
 
-def test_bad_specs_fail_in_one_line(tmp_path, capsys):
+def test_bad_specs_fail_in_one_line(tmp_path, capsys, one_torch_thread):
     head = _head(tmp_path, "mse")
     concat = _rows(tmp_path / "concat.h5", readout="concat")
     cases = [
