@@ -316,9 +316,10 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     # `vvlaps value-compare` reads the same store: the V-VLAPS rows' success and root spread
     spec = tmp_path / "heads.json"
     variant = {"name": "tiny", "head": str(art.value_head), "heldout": str(art.collect), "db": str(db)}
-    spec.write_text(json.dumps({"variants": [variant]}))
+    spec.write_text(json.dumps({"variants": [variant, variant | {"name": "other budget", "budget": 9.0}]}))
     assert main(["value-compare", "--spec", str(spec), "--out", str(tmp_path / "cmp")]) == 0
-    (row,) = json.loads((tmp_path / "cmp" / "value_heads.json").read_text())["variants"]
+    row, other = json.loads((tmp_path / "cmp" / "value_heads.json").read_text())["variants"]
+    assert other["planned"]["episodes"] == 0, "only the episodes at the variant's budget"
     vv = [r for r in rows if r["condition"] == "vvlaps"]
     assert row["planned"]["episodes"] == 4 and row["planned"]["successes"] == sum(r["success"] for r in vv)
     assert row["planned"]["root_spread_mean"] == pytest.approx(np.mean(roots))

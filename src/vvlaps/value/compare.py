@@ -5,7 +5,8 @@ held-out rollouts (init states the head never saw), overall and by decision step
 V-VLAPS episodes searched with the head is given, the planned success with its Wilson interval, root-level
 timeouts, and Q_θ among the root's children (mean spread, and the range over all searches).
 
-The spec is a JSON file: ``{"variants": [{"name": ..., "head": DIR, "heldout": F.h5, "db": F.sqlite?}, ...]}``;
+The spec is a JSON file: ``{"variants": [{"name": ..., "head": DIR, "heldout": F.h5, "db": F.sqlite?,
+"budget": seconds?}, ...]}``;
 a variant's held-out rollouts must carry the readout option its head was trained on.
 """
 
@@ -29,6 +30,7 @@ class Variant:
     head: str
     heldout: str
     db: str | None = None
+    budget: float | None = None  # only the store's V-VLAPS episodes at this budget (seconds)
 
 
 def load_spec(path: str | Path) -> list[Variant]:
@@ -51,13 +53,14 @@ def load_spec(path: str | Path) -> list[Variant]:
     return variants
 
 
-def planned(db: str) -> dict[str, Any]:
-    """V-VLAPS episodes of a grid store: success, root-level timeouts, and the root children's Q_θ."""
+def planned(db: str, budget: float | None = None) -> dict[str, Any]:
+    """V-VLAPS episodes of a grid store (at ``budget`` seconds, or all): success, root-level timeouts, and the
+    root children's Q_θ."""
     from vvlaps.report.aggregate import wilson
     from vvlaps.store import ResultStore
 
     with ResultStore(db) as store:
-        rows = [r for r in store.episodes() if r["condition"] == "vvlaps"]
+        rows = [r for r in store.episodes() if r["condition"] == "vvlaps" and budget in (None, r["budget_s"])]
     k, n = sum(r["success"] for r in rows), len(rows)
     spreads, lows, highs = [], [], []
     for r in rows:
@@ -112,7 +115,7 @@ def variant_row(v: Variant) -> dict[str, Any]:
         "heldout_rows": len(held),
         "heldout_auroc": auroc(pred, held.success),
         "heldout_auroc_by_step": by_step,
-        "planned": planned(v.db) if v.db else None,
+        "planned": planned(v.db, v.budget) if v.db else None,
     }
 
 
