@@ -60,6 +60,8 @@ def test_the_table_ranks_held_out_rollouts_per_variant(tmp_path, capsys, one_tor
         assert set(r["heldout_auroc_by_step"]) >= {"0-9", "10-19", "20-29", "30-39"}
     md = (tmp_path / "cmp" / "value_heads.md").read_text()
     assert md.count("\n") == 4 and "| HL-Gauss | hl-gauss | rebalance | last |" in md and "not run" in md
+    head, rule, first = md.splitlines()[:3]
+    assert head.count("|") == rule.count("|") == first.count("|"), "one rule cell per column"
 
 
 def test_bad_specs_fail_in_one_line(tmp_path, capsys, one_torch_thread):

@@ -128,7 +128,7 @@ def compare_markdown(rows: list[dict[str, Any]]) -> str:
     lines = [
         f"| variant | loss | balance | readout | train rows | val MSE / constant | held-out AUROC | {steps} "
         "| V-VLAPS success [95 % CI] | root-level timeouts | root Q spread | root Q range |",
-        "|" + " --- |" * (12 + len(STEP_COLUMNS)),
+        "|" + " --- |" * (11 + len(STEP_COLUMNS)),
     ]
     for r in rows:
         p = r["planned"]
