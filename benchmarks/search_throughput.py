@@ -121,7 +121,9 @@ def run_parallel_episodes(n: int, spec: str, task, lib_path, cfg, render: str, s
     }
 
 
-def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, seconds: float, seed: int):
+def run_mode(
+    name: str, policy, library, task, cfg, workers: int, render: str, seconds: float, seed: int, worker_policy=False
+):
     import torch
 
     from vvlaps.runtime.workers import driver_threads
@@ -137,8 +139,9 @@ def run_mode(name: str, policy, library, task, cfg, workers: int, render: str, s
         pool = InProcessPool(sim)
     else:
         torch.set_num_threads(driver_threads(workers))  # as `vvlaps run --workers N` runs (eval.planning.make_pool)
-        # as eval.planning.make_pool builds it: the workers run the policy themselves where it can be rebuilt there
-        pool = ProcessPool(task, workers, render, make_policy=worker_policy_factory(policy))
+        # worker_policy: the workers answer the policy themselves (`ProcessPool(make_policy=...)`)
+        factory = worker_policy_factory(policy) if worker_policy else None
+        pool = ProcessPool(task, workers, render, make_policy=factory)
         pool.warm_up(root, policy.cameras)  # build the workers' envs and GL contexts outside the timed window
     mcts = MCTS(policy, library, cfg, pool, seed=seed)
     t0 = time.perf_counter()
@@ -216,6 +219,9 @@ def main(argv: list[str] | None = None) -> int:
         ),
         run_mode("ours x1", policy, library, task, ours, 1, ours_render, args.seconds, args.seed),
         run_mode("ours x2", policy, library, task, ours, 2, ours_render, args.seconds, args.seed),
+        run_mode(
+            "ours x2, workers' policy", policy, library, task, ours, 2, ours_render, args.seconds, args.seed, True
+        ),
         run_parallel_episodes(2, args.policy, task, lib_path, ours, ours_render, args.seconds, args.seed),
     ]
     limit = measure_limit(policy, library, task, ours_render, min(args.seconds, 30.0), args.seed)

@@ -27,8 +27,9 @@ from vvlaps.sim.types import Observation
 
 def make_pool(sim, workers: int, policy=None):
     """``workers == 1``: search in the episode's own simulator (it is restored after each search). With worker
-    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned, and
-    a policy that can be rebuilt in a worker (`worker_policy_factory`) runs there, at the states it reaches."""
+    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned. With
+    ``policy`` (one that `worker_policy_factory` can rebuild), the workers answer it themselves: not the default,
+    because on 2 cores it measured slower, not faster (docs/design.md, "Parallel search")."""
     if workers == 1:
         return InProcessPool(sim)
     pin_torch_threads(driver_threads(workers))
@@ -159,7 +160,7 @@ def run_planned_episode(
     ``agent.mcts.caches``), before the trees are written: `vvlaps refine-value` reads its rows there.
     """
     own_pool = pool is None
-    pool = pool if pool is not None else make_pool(sim, workers, policy)
+    pool = pool if pool is not None else make_pool(sim, workers)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
     condition = condition or ("vvlaps" if value_fn is not None else "vlaps")
     if reset_seed is None:
