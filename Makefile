@@ -35,7 +35,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile
 
 # The tests that need no LIBERO env and no long setup (the search on tests/fakes/bandit.py, tree, sampler, suites,
-# errors): under 30 s. `make test` runs these and the `sim` and `slow` ones.
+# errors): about a minute on 2 cores. `make test` runs these and the `sim` and `slow` ones.
 test-fast: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
 	$(BIN)/python -m pytest -q -m "not sim and not slow"
