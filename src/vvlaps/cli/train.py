@@ -9,7 +9,7 @@ from vvlaps.cli.args import input_file, nonneg_int, output_dir, positive_float, 
 from vvlaps.cli.common import add_suite_flag, policy_spec
 from vvlaps.cli.fields import add_fields, from_args
 from vvlaps.policies.compact.config import CompactConfig, TrainConfig
-from vvlaps.value.config import ValueTrainConfig
+from vvlaps.value.config import REFINE_TARGETS, ValueTrainConfig
 
 # The fields `train-policy` takes as flags (the rest keep their defaults; render_mode comes from the data).
 MODEL_FLAGS = ("image_size", "readout_dim", "d_model", "n_layers")
@@ -170,7 +170,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rv.add_argument(
         "--target",
         default="outcome",
-        choices=("outcome", "rollout", "backup"),
+        choices=REFINE_TARGETS,
         help="which observed return a node's row learns (default outcome: the nearest success found below it)",
     )
     rv.add_argument("--reset-seed", type=nonneg_int, default=0, help="first random-reset seed (each round offsets it)")

@@ -18,23 +18,22 @@ from vvlaps.search.cache import SearchCaches
 from vvlaps.search.config import SearchConfig
 from vvlaps.search.library import ChunkLibrary
 from vvlaps.search.mcts import MCTS
-from vvlaps.search.pool import InProcessPool, ProcessPool, worker_policy_factory
+from vvlaps.search.pool import InProcessPool, ProcessPool
 from vvlaps.search.stats import SearchResult
 from vvlaps.search.tree import Tree, reroot
 from vvlaps.sim.state import SimState
 from vvlaps.sim.types import Observation
 
 
-def make_pool(sim, workers: int, policy=None):
+def make_pool(sim, workers: int):
     """``workers == 1``: search in the episode's own simulator (it is restored after each search). With worker
-    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned. With
-    ``policy`` (one that `worker_policy_factory` can rebuild), the workers answer it themselves: not the default,
-    because on 2 cores it measured slower, not faster (docs/design.md, "Parallel search")."""
+    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned; the
+    parent answers the policy (workers that answer it themselves, `ProcessPool(make_policy=...)`, measured slower
+    on 2 cores: docs/design.md, "Parallel search")."""
     if workers == 1:
         return InProcessPool(sim)
     pin_torch_threads(driver_threads(workers))
-    factory = worker_policy_factory(policy) if policy is not None else None
-    return ProcessPool(sim.task, workers, sim.render_mode, make_policy=factory)
+    return ProcessPool(sim.task, workers, sim.render_mode)
 
 
 class SearchAgent:

@@ -225,8 +225,6 @@ class LiberoSimulator:
     def snapshot(self) -> SimState:
         import mujoco
 
-        if not self._was_reset:
-            self._reset_env(self.layout_seed)
         env = self.env
         m, d = env.sim.model._model, env.sim.data._data
         spec = mujoco.mjtState.mjSTATE_INTEGRATION

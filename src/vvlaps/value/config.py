@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 # The paper's preparation (`vvlaps.value.dataset.prepare`): the bottom bin's downsampling and the 90/10 split.
 SPLIT_SEED = 42
 BALANCE_SEED = 0
+# `vvlaps refine-value --target`: which observed return of a search node its row learns (`value.search_rows`).
+REFINE_TARGETS = ("outcome", "rollout", "backup")
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,11 @@ from typing import Any
 import h5py
 import numpy as np
 
+from vvlaps.data.config import CollectConfig
 from vvlaps.data.rollouts import FORMAT
 from vvlaps.errors import ConfigError
 from vvlaps.io import atomic_path, write_json
-from vvlaps.value.config import ValueTrainConfig
-from vvlaps.value.search_rows import TARGETS
+from vvlaps.value.config import REFINE_TARGETS, ValueTrainConfig
 
 # Reset seeds of round r start at SEED_STRIDE * r (+ the run's seed): rounds never replay each other's starts.
 SEED_STRIDE = 100_000
@@ -61,8 +61,9 @@ def run_refine_episode(job: RefineJob) -> dict[str, Any]:
 
     def keep(agent) -> None:
         fresh = fresh_readouts_from(sim, policy, sim.task.instruction)
+        gamma_decision = float(head.meta.get("gamma") or CollectConfig.gamma_per_decision)
         found["rows"] = search_rows(
-            agent.searches, agent.mcts.caches, cfg.gamma, float(head.meta.get("gamma") or 0.99), policy.chunk_len, fresh
+            agent.searches, agent.mcts.caches, cfg.gamma, gamma_decision, policy.chunk_len, fresh
         )
 
     res = run_planned_episode(
@@ -90,7 +91,7 @@ def run_refine_episode(job: RefineJob) -> dict[str, Any]:
         np.savez_compressed(
             tmp,
             readouts=rows.readouts,
-            **{f"target_{t}": getattr(rows, t) for t in TARGETS},
+            **{f"target_{t}": getattr(rows, t) for t in REFINE_TARGETS},
             step=rows.step,
             steps_to_success=rows.steps_to_success,
             visits=rows.visits,
@@ -102,6 +103,12 @@ def run_refine_episode(job: RefineJob) -> dict[str, Any]:
 def read_part(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     with np.load(path, allow_pickle=False) as z:
         return {k: z[k] for k in z.files if k != "meta"}, json.loads(str(z["meta"]))
+
+
+def read_meta(path: Path) -> dict[str, Any]:
+    """A part's episode summary, without loading its rows."""
+    with np.load(path, allow_pickle=False) as z:
+        return json.loads(str(z["meta"]))
 
 
 def merged_rows(offline, parts: list[tuple[Path, int]], target: str) -> dict[str, np.ndarray]:
@@ -188,8 +195,8 @@ def table_markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def check_target(target: str) -> None:
-    if target not in TARGETS:
-        raise ConfigError(f"unknown refinement target {target!r}", f"use one of {', '.join(TARGETS)}")
+    if target not in REFINE_TARGETS:
+        raise ConfigError(f"unknown refinement target {target!r}", f"use one of {', '.join(REFINE_TARGETS)}")
 
 
 @dataclass(frozen=True)
@@ -232,7 +239,7 @@ def _check(setup: RefineSetup, head_dir: str | Path, data_path: str | Path):
             f"{data_path} holds {offline.readouts.shape[1]}-d readouts but {probe.name} emits {probe.readout_dim}-d",
             "pass the rollouts the head was trained on (`vvlaps collect` with this policy)",
         )
-    return library, default_render_mode(probe), offline
+    return library, default_render_mode(probe), offline, head
 
 
 def _round_episodes(setup: RefineSetup, r: int, head: Path, library: Path, render: str, rdir: Path, progress: bool):
@@ -264,7 +271,7 @@ def _round_episodes(setup: RefineSetup, r: int, head: Path, library: Path, rende
         for job, s in run_parallel(run_refine_episode, todo, setup.workers):
             outcome = "success" if s["success"] else "failure"
             bar.advance(info=f"task {job.task_id} reset {job.reset_seed}: {outcome}, {s['rows']} rows")
-    return [Path(j.part) for j in jobs], [read_part(Path(j.part))[1] for j in jobs]
+    return [Path(j.part) for j in jobs], [read_meta(Path(j.part)) for j in jobs]
 
 
 def refine_value(
@@ -284,14 +291,13 @@ def refine_value(
     from vvlaps.value.report import auroc
     from vvlaps.value.train import train_value_head
 
-    library, render, offline = _check(setup, head_dir, data_path)
+    library, render, offline, head0 = _check(setup, head_dir, data_path)
     held = load_value_data(heldout) if heldout else None
     out = Path(out)
 
     def heldout_auroc(head) -> float | None:
         return None if held is None else auroc(head(held.readouts), held.success)
 
-    head0 = load_value_head(head_dir)
     rec0 = head0.meta.get("training") or {}
     first = {k: rec0.get(k) for k in ("val_mse", "val_mse_constant", "val_mse_ratio")}
     first["dataset"] = rec0.get("dataset") or {"train": len(offline)}

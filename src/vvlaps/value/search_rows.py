@@ -28,7 +28,6 @@ from vvlaps.search.stats import SearchResult
 from vvlaps.search.tree import Tree
 from vvlaps.sim.state import SimState
 
-TARGETS = ("outcome", "rollout", "backup")
 _NEVER = np.iinfo(np.int64).max
 
 
@@ -121,8 +120,8 @@ def search_rows(
             )
     states = [r[0] for r in rows.values()]
     readouts: list[np.ndarray | None] = []
-    for s in states:
-        hit = caches.policy.get(s.digest())
+    for digest in rows:
+        hit = caches.policy.get(digest)
         readouts.append(None if hit is None else hit.readout)
     missing = [i for i, r in enumerate(readouts) if r is None]
     if missing:
