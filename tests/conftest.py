@@ -21,13 +21,17 @@ def pytest_collection_modifyitems(config, items) -> None:
         raise pytest.UsageError(f"mark these tests @pytest.mark.sim (they use object_sim): {', '.join(unmarked)}")
 
 
-@pytest.fixture(scope="module")
-def object_sim():
+def _libero_object_sim(render: str):
     from vvlaps.sim import make_simulator
 
-    sim = make_simulator("libero_object", 0)
+    sim = make_simulator("libero_object", 0, render=render)
     yield sim
     sim.close()
+
+
+@pytest.fixture(scope="module")
+def object_sim():
+    yield from _libero_object_sim("exact")
 
 
 @pytest.fixture(scope="module")
@@ -35,11 +39,7 @@ def fast_object_sim():
     """libero_object task 0 in the ``fast`` render mode, for tests of the search rather than of LIBERO's look: an
     observation of two 32² cameras costs ~25 ms there against ~380 ms in ``exact`` (MSAA and full visual meshes
     under llvmpipe, measured on 2 cores), and a search observes at every chunk."""
-    from vvlaps.sim import make_simulator
-
-    sim = make_simulator("libero_object", 0, render="fast")
-    yield sim
-    sim.close()
+    yield from _libero_object_sim("fast")
 
 
 @pytest.fixture
