@@ -7,11 +7,14 @@ termination on success switched off so that every mode searches for the whole wi
   (a) reference: what the public VLAPS code does — one env stepped by robosuite's own env.step, both cameras
       rendered at every control step (in LIBERO's default `exact` look), no caches;
   (a') reference with our render mode, to separate rendering from the rest;
-  (b) ours, 1 worker (in-process); (c) ours, 2 worker processes;
+  (b) ours, 1 worker (in-process); (c) ours, 2 worker processes that answer the policy themselves (the default),
+      and (c') the same with the policy answered in the search's process;
   (d) two episodes searching at once, each in-process (as `vvlaps grid` runs them on 2 workers);
-  limit: this machine's bound, measured in the same run: per control step the physics alone, plus per chunk one
-      render of the policy's cameras and one policy call (batch 1), amortised over the chunk's steps. Each mode's
-      "of limit" is its steps/s over (limit x the processes it uses).
+  limit: this machine's bound, measured in every round: VLA rollouts from the root with nothing but restore,
+      physics, one render of the policy's cameras and one policy call (batch 1) per chunk. Each mode's
+      "of limit" is its steps/s over (that round's limit x the processes it uses).
+The x1 / x2 / two-episode / limit rows run in ``--repeats`` interleaved rounds; each shows its median round, and the
+scaling ratios are medians of ratios taken within a round (the VM's speed drifts by 20 % between windows).
 "Steps/s" counts control steps the workers simulated; "effective" adds the steps answered from the exact
 transition cache. Prints a table, writes JSON (default benchmarks/results/search_throughput.json).
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -43,42 +47,44 @@ def _policy(spec: str, task):
     return CompactPolicy(Checkpoint(cfg, norm, [task.instruction], emb, CompactVLA(cfg).eval()), name="untrained")
 
 
-def measure_limit(policy, library, task, render: str, seconds: float, seed: int) -> dict:
-    """Control steps/s if a search did nothing but simulate, render once per chunk and call the policy once."""
-    import numpy as np
-
+def measure_limit(policy, task, render: str, seconds: float) -> dict:
+    """Control steps/s if a search did nothing but its rollouts' own work: VLA rollouts from the root (restore,
+    the chunk's physics, one render of the policy's cameras, one policy call per chunk), back to the root at the
+    episode's end. Rollouts are where a search spends its steps, so this visits the states it does: physics costs
+    depend on contacts (5 ms a step in free space near the root, 7-8 ms once the gripper meets objects)."""
     from vvlaps.sim.libero import LiberoSimulator
 
     sim = LiberoSimulator(task, render=render)
     root = sim.reset(0)
-    rng = np.random.default_rng(seed)
-    sim.observe(policy.cameras)  # the GL context
+    root_chunk = policy.act([sim.observe(policy.cameras)], task.instruction).chunks[0]
     phys = render_s = pol = 0.0
     steps = chunks = 0
     t_end = time.perf_counter() + seconds
-    state = root
+    state, chunk = root, root_chunk
     while time.perf_counter() < t_end:
-        chunk = library.chunks[rng.integers(len(library))]
         t0 = time.perf_counter()
         sim.restore(state)
         res = sim.step_chunk(chunk)
+        state = sim.snapshot()
         t1 = time.perf_counter()
+        steps, chunks = steps + res.steps, chunks + 1
+        if res.done:
+            phys += t1 - t0
+            state, chunk = root, root_chunk
+            continue
         obs = sim.observe(policy.cameras)
         t2 = time.perf_counter()
-        policy.act([obs], task.instruction)
+        chunk = policy.act([obs], task.instruction).chunks[0]
         t3 = time.perf_counter()
         phys, render_s, pol = phys + t1 - t0, render_s + t2 - t1, pol + t3 - t2
-        steps, chunks = steps + res.steps, chunks + 1
-        state = root if res.done or chunks % 20 == 0 else sim.snapshot()
     sim.close()
-    per_step = (phys + render_s + pol) / steps
     return {
         "mode": "limit",
         "chunks": chunks,
         "physics_ms_per_step": 1e3 * phys / steps,
         "render_ms_per_chunk": 1e3 * render_s / chunks,
         "policy_ms_per_chunk": 1e3 * pol / chunks,
-        "sim_steps_per_s": 1.0 / per_step,
+        "sim_steps_per_s": steps / (phys + render_s + pol),
     }
 
 
@@ -171,6 +177,12 @@ def run_mode(
     }
 
 
+def _median_row(rows: list[dict]) -> dict:
+    """The round with the median steps/s of one mode, with every round's steps/s beside it."""
+    ranked = sorted(rows, key=lambda r: r["sim_steps_per_s"])
+    return {**ranked[(len(ranked) - 1) // 2], "rounds_sim_steps_per_s": [r["sim_steps_per_s"] for r in rows]}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--suite", default="libero_object")
@@ -179,8 +191,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--library", help="a .npy or a shipped name; default: the policy's own, else vlaps-public")
     p.add_argument("--seconds", type=float, default=60.0, help="time window of each search")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--repeats", type=int, default=3, help="interleaved rounds of the x1 / x2 / two-episode / limit rows"
+    )
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "search_throughput.json"))
     args = p.parse_args(argv)
+    if args.repeats < 1 or args.seconds <= 0:
+        p.error("--repeats must be >= 1 and --seconds > 0")
 
     from rich.console import Console
     from rich.table import Table
@@ -217,26 +234,47 @@ def main(argv: list[str] | None = None) -> int:
             args.seconds,
             args.seed,
         ),
-        run_mode("ours x1", policy, library, task, ours, 1, ours_render, args.seconds, args.seed),
-        run_mode("ours x2", policy, library, task, ours, 2, ours_render, args.seconds, args.seed),
-        run_mode(
-            "ours x2, workers' policy", policy, library, task, ours, 2, ours_render, args.seconds, args.seed, True
-        ),
-        run_parallel_episodes(2, args.policy, task, lib_path, ours, ours_render, args.seconds, args.seed),
     ]
-    limit = measure_limit(policy, library, task, ours_render, min(args.seconds, 30.0), args.seed)
+    # The scaling rows in interleaved rounds (x1, x2, x2 workers' policy, two episodes; again): on a shared 2-core
+    # VM one 30 s window can run 20 % faster or slower than the next, so a ratio is taken within a round.
+    rounds = []
+    for _ in range(args.repeats):
+        rounds.append(
+            [
+                run_mode("ours x1", policy, library, task, ours, 1, ours_render, args.seconds, args.seed),
+                # the default (`make_pool`): the workers answer the policy at the states they reach
+                run_mode("ours x2", policy, library, task, ours, 2, ours_render, args.seconds, args.seed, True),
+                run_mode(
+                    "ours x2, parent's policy", policy, library, task, ours, 2, ours_render, args.seconds, args.seed
+                ),
+                run_parallel_episodes(2, args.policy, task, lib_path, ours, ours_render, args.seconds, args.seed),
+                measure_limit(policy, task, ours_render, min(args.seconds, 30.0)),
+            ]
+        )
+    limits = [rd.pop() for rd in rounds]
+    rows += [_median_row([rd[i] for rd in rounds]) for i in range(len(rounds[0]))]
+    per_round = [{r["mode"]: r["sim_steps_per_s"] / rd[0]["sim_steps_per_s"] for r in rd[1:]} for rd in rounds]
+    # "of limit" within a round (its own limit row); the reference rows, run once, against the median limit
+    of_limit = {
+        rd[i]["mode"]: statistics.median(
+            r[i]["sim_steps_per_s"] / (lim["sim_steps_per_s"] * r[i]["workers"])
+            for r, lim in zip(rounds, limits, strict=True)
+        )
+        for rd in rounds[:1]
+        for i in range(len(rd))
+    }
+    limit = _median_row(limits)
     ref = rows[0]
     ratios = {
         r["mode"]: {
             "steps": r["sim_steps_per_s"] / ref["sim_steps_per_s"],
             "effective_steps": r["effective_steps_per_s"] / ref["sim_steps_per_s"],
             "iterations": r["iterations_per_s"] / max(ref["iterations_per_s"], 1e-9),
-            "of_limit": r["sim_steps_per_s"] / (limit["sim_steps_per_s"] * r["workers"]),
+            "of_limit": of_limit.get(r["mode"], r["sim_steps_per_s"] / (limit["sim_steps_per_s"] * r["workers"])),
         }
         for r in rows
     }
-    one = next(r for r in rows if r["mode"] == "ours x1")
-    scaling = {r["mode"]: r["sim_steps_per_s"] / one["sim_steps_per_s"] for r in rows if r["workers"] == 2}
+    scaling = {m: statistics.median(pr[m] for pr in per_round) for m in per_round[0]}
     t = Table(
         title=f"MCTS throughput, {args.suite} task {args.task}, {policy.name}, {args.seconds:.0f} s per mode "
         f"({os.cpu_count()} CPUs)"
@@ -275,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
         f"limit per step: physics {limit['physics_ms_per_step']:.2f} ms + (render {limit['render_ms_per_chunk']:.1f} "
         f"ms + policy {limit['policy_ms_per_chunk']:.1f} ms) per chunk; two processes vs ours x1: "
         + ", ".join(f"{k} {v:.2f}x" for k, v in scaling.items())
+        + f" (medians of {args.repeats} rounds; each round: "
+        + "; ".join(", ".join(f"{v:.2f}" for v in pr.values()) for pr in per_round)
+        + ")"
     )
     write_json(
         args.out,
@@ -288,6 +329,7 @@ def main(argv: list[str] | None = None) -> int:
             "ratios_vs_reference": ratios,
             "limit": limit,
             "scaling_vs_ours_x1": scaling,
+            "scaling_per_round": per_round,
             "provenance": provenance(),
         },
     )

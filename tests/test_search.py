@@ -231,6 +231,22 @@ def test_a_worker_that_runs_the_policy_gives_the_same_search(setup, public_libra
     assert there.stats.policy_evals == here.stats.policy_evals
 
 
+def test_episode_pools_have_the_workers_answer_a_policy_that_can_be_rebuilt(setup, one_torch_thread):
+    """`make_pool` (what `vvlaps run --workers N` searches with): the compact VLA is answered in the workers; a
+    policy without `worker_factory` (the scripted expert) keeps the parent-side call; one worker is in-process."""
+    from vvlaps.eval.planning import make_pool
+
+    sim, policy, _ = setup
+    assert isinstance(make_pool(sim, 1, policy), InProcessPool)
+    for pol, in_workers in ((policy, True), (ScriptedExpert(sim.task), False)):
+        pool = make_pool(sim, 2, pol)
+        try:
+            assert isinstance(pool, ProcessPool) and pool.size == 2
+            assert (pool.make_policy is not None) == in_workers
+        finally:
+            pool.close()
+
+
 def test_tree_thumbnails_are_renders_of_their_nodes_snapshots(setup, public_library):
     """`--tree-images`: each thumbnail decodes to exactly the agentview at its node's state (PNG is lossless);
     a negative control: two nodes whose states differ do not share a thumbnail."""

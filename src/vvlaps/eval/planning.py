@@ -18,22 +18,25 @@ from vvlaps.search.cache import SearchCaches
 from vvlaps.search.config import SearchConfig
 from vvlaps.search.library import ChunkLibrary
 from vvlaps.search.mcts import MCTS
-from vvlaps.search.pool import InProcessPool, ProcessPool
+from vvlaps.search.pool import InProcessPool, ProcessPool, worker_policy_factory
 from vvlaps.search.stats import SearchResult
 from vvlaps.search.tree import Tree, reroot
 from vvlaps.sim.state import SimState
 from vvlaps.sim.types import Observation
 
 
-def make_pool(sim, workers: int):
+def make_pool(sim, workers: int, policy=None):
     """``workers == 1``: search in the episode's own simulator (it is restored after each search). With worker
-    processes, this process's torch runs on the cores they leave (`driver_threads`) unless already pinned; the
-    parent answers the policy (workers that answer it themselves, `ProcessPool(make_policy=...)`, measured slower
-    on 2 cores: docs/design.md, "Parallel search")."""
+    processes, each worker also answers the policy at the states it reaches where the policy can be rebuilt in
+    a worker (`worker_policy_factory`: the compact VLA), which leaves this process almost idle for the workers
+    (1 s of CPU in a 30 s two-worker search, against 7 s when it answers the policy); Octo and the experts keep
+    the parent-side call, on the cores the workers leave (`driver_threads`). Measured: docs/design.md,
+    "Parallel search"."""
     if workers == 1:
         return InProcessPool(sim)
     pin_torch_threads(driver_threads(workers))
-    return ProcessPool(sim.task, workers, sim.render_mode)
+    factory = worker_policy_factory(policy) if policy is not None else None
+    return ProcessPool(sim.task, workers, sim.render_mode, make_policy=factory)
 
 
 class SearchAgent:
@@ -159,7 +162,7 @@ def run_planned_episode(
     ``agent.mcts.caches``), before the trees are written: `vvlaps refine-value` reads its rows there.
     """
     own_pool = pool is None
-    pool = pool if pool is not None else make_pool(sim, workers)
+    pool = pool if pool is not None else make_pool(sim, workers, policy)
     mcts = MCTS(policy, library, cfg, pool, value_fn=value_fn, seed=seed, caches=SearchCaches(enabled=cfg.use_caches))
     condition = condition or ("vvlaps" if value_fn is not None else "vlaps")
     if reset_seed is None:

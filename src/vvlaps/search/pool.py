@@ -1,9 +1,10 @@
 """Simulator workers for the search: one in-process simulator, or spawned processes that each own an env.
 
 The tree lives in the parent; a worker restores a snapshot, steps a chunk and (when asked) renders the policy's
-cameras. A `ProcessPool` given a policy factory (opt-in) also runs the policy in each worker on the observation
-it has just rendered, and replies with the chunk and readout instead of the images, so that no worker waits on
-the parent's batched policy call; on 2 cores it has not yet measured faster (docs/design.md, "Parallel search").
+cameras. A `ProcessPool` given a policy factory (what `eval.planning.make_pool` does for the compact VLA) also
+runs the policy in each worker on the observation it has just rendered, and replies with the chunk and readout
+instead of the images, so that no worker waits on the parent's batched policy call (docs/design.md, "Parallel
+search").
 Every request carries its start state, so any worker can serve any request and a replaced worker needs nothing
 but its (lazily built) env and policy.
 """
