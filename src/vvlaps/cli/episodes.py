@@ -108,7 +108,8 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
 
     tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     specs = {t: get_task(args.suite, t) for t in tasks}
-    ScriptedExpert(specs[tasks[0]])  # fails fast, in one line, for a suite without an expert
+    for spec in specs.values():  # fails fast, in one line, for a suite or a task without an expert
+        ScriptedExpert(spec)
     if args.init_states is not None:
         starts = parse_ids(args.init_states, specs[tasks[0]].num_init_states, "init-state id")
         random_reset = False
