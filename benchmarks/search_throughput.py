@@ -256,12 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     per_round = [{r["mode"]: r["sim_steps_per_s"] / rd[0]["sim_steps_per_s"] for r in rd[1:]} for rd in rounds]
     # "of limit" within a round (its own limit row); the reference rows, run once, against the median limit
     of_limit = {
-        rd[i]["mode"]: statistics.median(
-            r[i]["sim_steps_per_s"] / (lim["sim_steps_per_s"] * r[i]["workers"])
-            for r, lim in zip(rounds, limits, strict=True)
+        row["mode"]: statistics.median(
+            rd[i]["sim_steps_per_s"] / (lim["sim_steps_per_s"] * rd[i]["workers"])
+            for rd, lim in zip(rounds, limits, strict=True)
         )
-        for rd in rounds[:1]
-        for i in range(len(rd))
+        for i, row in enumerate(rounds[0])
     }
     limit = _median_row(limits)
     ref = rows[0]

@@ -172,6 +172,16 @@ BAD_IDS = [
 ]
 
 
+@pytest.mark.parametrize("command", [["experts", "eval"], ["demos", "generate", "--out", "d.hdf5"]])
+def test_every_task_needs_an_expert_before_any_episode(tmp_path, monkeypatch, capsys, command):
+    """libero_goal_task's task 7 (turn off the stove) has no skill. Only the first task used to be checked, so
+    `demos generate` made its parts folder and recorded task 0's demos before dying at task 7."""
+    monkeypatch.chdir(tmp_path)
+    argv = [*command, "--suite", "libero_goal_task", "--tasks", "0,7"]
+    assert_one_line_error(cli(capsys, *argv), "no scripted expert for libero_goal_task/7")
+    assert _tree(tmp_path) == []
+
+
 @pytest.mark.parametrize(("argv", "fragment"), BAD_IDS, ids=[" ".join(a) for a, _ in BAD_IDS])
 def test_bad_id_lists(tmp_path, monkeypatch, capsys, argv, fragment):
     """`--tasks ""` used to mean every task, and `5-2` no task at all."""

@@ -103,13 +103,12 @@ def _planning_setup(args: argparse.Namespace, policy):
 def _cmd_experts_eval(args: argparse.Namespace) -> int:
 
     from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
-    from vvlaps.policies.experts import ScriptedExpert
+    from vvlaps.policies.experts import check_experts
     from vvlaps.sim.suites import get_task, ids_or_all, num_tasks, parse_ids
 
     tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
     specs = {t: get_task(args.suite, t) for t in tasks}
-    for spec in specs.values():  # fails fast, in one line, for a suite or a task without an expert
-        ScriptedExpert(spec)
+    check_experts(specs.values())
     if args.init_states is not None:
         starts = parse_ids(args.init_states, specs[tasks[0]].num_init_states, "init-state id")
         random_reset = False

@@ -129,7 +129,7 @@ def generate_demos(
     keep_parts: bool = False,
 ) -> dict[int, int]:
     """Record ``per_task`` successful demos per task into ``out``; returns successes per task."""
-    from vvlaps.policies.experts import ScriptedExpert
+    from vvlaps.policies.experts import check_experts
     from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task
 
@@ -137,7 +137,7 @@ def generate_demos(
     if per_task < 1:
         raise ConfigError(f"--per-task must be at least 1, got {per_task}")
     specs = {t: get_task(suite, t) for t in tasks}
-    ScriptedExpert(specs[tasks[0]])  # one-line error now for a suite without an expert
+    check_experts(specs.values())
     parts = out.with_name(out.name + ".parts")
     parts.mkdir(parents=True, exist_ok=True)
     max_attempts = max_attempts_factor * per_task

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -111,3 +111,10 @@ class ScriptedExpert:
         else:
             chunk[:, :6] = np.clip(chunk[:, :6], -1.0, 1.0)
         return PolicyOutput(chunks=chunk[None].astype(np.float32), readouts=np.zeros((1, 0), np.float32))
+
+
+def check_experts(tasks: Iterable[TaskSpec]) -> None:
+    """One line, before any episode, for a suite or a task that no expert covers (libero_goal_task's task 7,
+    turn off the stove): checking the first task only let a run die there after the other tasks' episodes."""
+    for task in tasks:
+        ScriptedExpert(task)
