@@ -85,3 +85,37 @@ def test_bad_specs_fail_in_one_line(tmp_path, capsys, one_torch_thread):
 def test_a_missing_spec_is_refused_by_the_flag(tmp_path, capsys):
     rc, out = _cli(capsys, "value-compare", "--spec", str(tmp_path / "none.json"), "--out", str(tmp_path / "o"))
     assert rc == 2 and "--spec" in out.err
+
+
+def _episode(path, head, success: bool, reset_seed: int | None = 100002000, planner: str = "vvlaps"):
+    """The fields of a `vvlaps run --out` record that value-compare reads."""
+    record = {
+        "task_id": 2, "reset_seed": reset_seed, "success": success, "root_level_timeout": not success,
+        "budget_s": 60.0, "config": {"planner": planner, "value": str(head)},
+    }  # fmt: skip
+    path.write_text(json.dumps(record))
+
+
+def test_validation_episodes_are_the_heads_own_on_random_resets(tmp_path, capsys, one_torch_thread):
+    held, head, other = _rows(tmp_path / "held.h5", seed=2), _head(tmp_path, "mse"), _head(tmp_path, "other")
+    (tmp_path / "val").mkdir()
+    for k, success in enumerate([True, False, True]):
+        _episode(tmp_path / "val" / f"mse_t2_s{k}.json", head, success, reset_seed=100002000 + k)
+    _episode(tmp_path / "val" / "other_t2_s0.json", other, True)
+    variant = {"name": "paper MSE", "head": str(head), "heldout": str(held)}
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps({"variants": [{**variant, "validation": str(tmp_path / "val" / "mse_*.json")}]}))
+    rc, out = _cli(capsys, "value-compare", "--spec", str(spec), "--out", str(tmp_path / "cmp"))
+    assert rc == 0, out.err
+    (row,) = json.loads((tmp_path / "cmp" / "value_heads.json").read_text())["variants"]
+    assert (row["validation"]["successes"], row["validation"]["episodes"]) == (2, 3)
+    assert row["validation"]["root_level_timeouts"] == 1
+    assert "| 2/3 (1) |" in (tmp_path / "cmp" / "value_heads.md").read_text()
+    _episode(tmp_path / "val" / "fixed.json", head, True, reset_seed=None)
+    _episode(tmp_path / "val" / "vlaps.json", head, True, planner="vlaps")
+    for glob, fragment in [("other_*.json", "searched with value head"), ("fixed.json", "random reset"),
+                           ("vlaps.json", "random reset"), ("none_*.json", "no episode records")]:  # fmt: skip
+        spec.write_text(json.dumps({"variants": [{**variant, "validation": str(tmp_path / "val" / glob)}]}))
+        rc, out = _cli(capsys, "value-compare", "--spec", str(spec), "--out", str(tmp_path / "cmp2"))
+        assert rc == 2 and fragment in out.err and out.err.count("\n") == 1, out.err
+    assert not (tmp_path / "cmp2").exists()

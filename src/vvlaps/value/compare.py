@@ -6,12 +6,15 @@ V-VLAPS episodes searched with the head is given, the planned success with its W
 timeouts, and Q_θ among the root's children (mean spread, and the range over all searches).
 
 The spec is a JSON file: ``{"variants": [{"name": ..., "head": DIR, "heldout": F.h5, "db": F.sqlite?,
-"budget": seconds?}, ...]}``;
-a variant's held-out rollouts must carry the readout option its head was trained on.
+"budget": seconds?, "validation": GLOB?}, ...]}``; a variant's held-out rollouts must carry the readout option its
+head was trained on. ``validation`` matches `vvlaps run --reset-seed ... --value DIR --out F.json` records of the
+variant's head on seeded random resets (e.g. from `scripts/validate_presets.sh`): the episodes a shipped default
+is chosen on, since the grid's fixed init states are evaluation episodes.
 """
 
 from __future__ import annotations
 
+import glob
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +34,7 @@ class Variant:
     heldout: str
     db: str | None = None
     budget: float | None = None  # only the store's V-VLAPS episodes at this budget (seconds)
+    validation: str | None = None  # glob of `vvlaps run` records of this head on random resets
 
 
 def load_spec(path: str | Path) -> list[Variant]:
@@ -50,7 +54,46 @@ def load_spec(path: str | Path) -> list[Variant]:
                 raise ConfigError(f"variant {v.name!r}: no {what} at {p}", "fix the path in the spec")
         if v.db is not None and not Path(v.db).is_file():
             raise ConfigError(f"variant {v.name!r}: no grid store at {v.db}", "run its grid or drop the db key")
+        if v.validation is not None:
+            validation_records(v)
     return variants
+
+
+def validation_records(v: Variant) -> list[dict[str, Any]]:
+    """The variant's validation episodes: V-VLAPS on seeded random resets, searched with the variant's head."""
+    paths = [Path(p) for p in sorted(glob.glob(v.validation))]
+    if not paths:
+        raise ConfigError(f"variant {v.name!r}: no episode records match {v.validation}", "fix the validation glob")
+    records = []
+    for p in paths:
+        try:
+            r = json.loads(p.read_text())
+            head, reset, planner = r["config"]["value"], r["reset_seed"], r["config"]["planner"]
+        except (json.JSONDecodeError, KeyError, TypeError):
+            raise ConfigError(f"{p} is not a `vvlaps run` record", "match only `vvlaps run --out` files") from None
+        if reset is None or planner != "vvlaps":
+            raise ConfigError(
+                f"{p} is not a V-VLAPS episode on a random reset", "validate with --planner vvlaps --reset-seed"
+            )
+        if head is None or Path(head).resolve() != Path(v.head).resolve():
+            raise ConfigError(f"{p} searched with value head {head}, not {v.head}", "pass --value with the head")
+        records.append(r)
+    return records
+
+
+def validated(v: Variant) -> dict[str, Any]:
+    from vvlaps.report.aggregate import wilson
+
+    rs = validation_records(v)
+    k = sum(r["success"] for r in rs)
+    return {
+        "episodes": len(rs),
+        "successes": k,
+        "wilson95": wilson(k, len(rs)),
+        "root_level_timeouts": sum(r["root_level_timeout"] for r in rs),
+        "budgets": sorted({r["budget_s"] for r in rs}),
+        "starts": sorted([r["task_id"], r["reset_seed"]] for r in rs),
+    }
 
 
 def planned(db: str, budget: float | None = None) -> dict[str, Any]:
@@ -116,6 +159,7 @@ def variant_row(v: Variant) -> dict[str, Any]:
         "heldout_auroc": auroc(pred, held.success),
         "heldout_auroc_by_step": by_step,
         "planned": planned(v.db, v.budget) if v.db else None,
+        "validation": validated(v) if v.validation else None,
     }
 
 
@@ -127,8 +171,9 @@ def compare_markdown(rows: list[dict[str, Any]]) -> str:
     steps = " | ".join(f"AUROC {s}" for s in STEP_COLUMNS)
     lines = [
         f"| variant | loss | balance | readout | train rows | val MSE / constant | held-out AUROC | {steps} "
-        "| V-VLAPS success [95 % CI] | root-level timeouts | root Q spread | root Q range |",
-        "|" + " --- |" * (11 + len(STEP_COLUMNS)),
+        "| V-VLAPS success [95 % CI] | root-level timeouts | root Q spread | root Q range "
+        "| validation: random resets (root-level timeouts) |",
+        "|" + " --- |" * (12 + len(STEP_COLUMNS)),
     ]
     for r in rows:
         p = r["planned"]
@@ -140,11 +185,13 @@ def compare_markdown(rows: list[dict[str, Any]]) -> str:
             q = "—" if p["root_q_range"] is None else f"{p['root_q_range'][0]:.2f} … {p['root_q_range'][1]:.2f}"
         else:
             success = timeouts = spread = q = "not run"
+        val = r.get("validation")
+        validation = f"{val['successes']}/{val['episodes']} ({val['root_level_timeouts']})" if val else "not run"
         ratio = f"{_f(r['val_mse'])} / {_f(r['val_mse_constant'])} ({_f(r['val_mse_ratio'], 2)})"
         by_step = " | ".join(_f(r["heldout_auroc_by_step"].get(s), 2) for s in STEP_COLUMNS)
         lines.append(
             f"| {r['name']} | {r['loss']} | {r['balance']} | {r['readout']} | {r['train_rows']} | {ratio} | "
-            f"{_f(r['heldout_auroc'])} | {by_step} | {success} | {timeouts} | {spread} | {q} |"
+            f"{_f(r['heldout_auroc'])} | {by_step} | {success} | {timeouts} | {spread} | {q} | {validation} |"
         )
     return "\n".join(lines) + "\n"
 
