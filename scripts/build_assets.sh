@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Rebuild the shipped compact-VLA bundles (src/vvlaps/assets/compact_*) from nothing but this repository.
 # Measured on 2 CPU cores: demos ~45 min, training ~76 min (strong) + ~6 min (weak), and per bundle: value
-# rollouts ~30 min, the head, library and report ~5 min, the reactive evaluation ~10 min.
+# rollouts ~30 min, the head, library and report ~5 min, the reactive evaluation ~10 min; the weak head's two
+# refinement rounds ~20 min.
 # `make assets` runs it; OUT=... chooses where the intermediate files go (~5 GB of demonstrations).
 set -euo pipefail
 OUT=${OUT:-build/assets}
@@ -31,4 +32,11 @@ for name in libero_object libero_object_weak; do
   vvlaps eval-policy --policy "$ck" --suite $SUITE --init-states 0-9 --out "$OUT/reports/$name/eval.json"
   rm -f "$ck/optimizer.safetensors" "$ck/train_state.json"  # training state: not shipped
 done
+# The weak bundle's default head: the paper's, refined twice on V-VLAPS's own searches (seeded random resets; it
+# became the default on random-reset validation, MODEL_CARD.md); the paper's head stays as value_head_paper.
+ck="$OUT/compact_libero_object_weak"
+mv "$ck/value_head" "$ck/value_head_paper"
+vvlaps refine-value --policy "$ck" --head "$ck/value_head_paper" --data "$OUT/libero_object_weak.value.h5" \
+  --out "$OUT/refine_weak" --rounds 2 --episodes-per-task 6 --budget 60 --heldout "$OUT/libero_object_weak.heldout.h5"
+cp -r "$OUT/refine_weak/round_2/value_head" "$ck/value_head"
 echo "bundles in $OUT/compact_*; copy them to src/vvlaps/assets/ to ship them"
