@@ -16,10 +16,10 @@ policy=${5:-compact:libero_object_weak}
 suite=${SUITE:-libero_object}
 mkdir -p "$out"
 export MUJOCO_GL=${MUJOCO_GL:-egl} PYOPENGL_PLATFORM=${PYOPENGL_PLATFORM:-egl} OMP_NUM_THREADS=1
-labels=""
+labels=""  # set here, not in the loop below: a pipeline's loop runs in a subshell
+for p in $presets; do labels="$labels ${p%%=*}"; done
 for p in $presets; do
   label=${p%%=*}
-  labels="$labels $label"
   case $p in
     *=*) args="--preset ${PRESET:-paper} --value ${p#*=}" ;;
     *) args="--preset $p" ;;
@@ -28,7 +28,7 @@ for p in $presets; do
     f="$out/${label}_t${e%%:*}_s${e##*:}.json"
     [ -s "$f" ] || echo "${e%%:*} ${e##*:} $f $args"
   done
-done | xargs -P 2 -L 1 sh -c 't=$0 s=$1 o=$2; shift 2; vvlaps run --suite '"$suite"' --policy '"$policy"' \
+done | xargs -r -P 2 -L 1 sh -c 't=$0 s=$1 o=$2; shift 2; vvlaps run --suite '"$suite"' --policy '"$policy"' \
   --planner vvlaps --budget '"$budget"' --task "$t" --reset-seed "$s" --out "$o" "$@" | tail -n 1'
 python3 - "$out" "$labels" <<'EOF'
 import json, sys
