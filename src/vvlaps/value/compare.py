@@ -81,30 +81,33 @@ def validation_records(v: Variant) -> list[dict[str, Any]]:
     return records
 
 
-def validated(v: Variant) -> dict[str, Any]:
+def outcomes(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Success with its Wilson interval, budgets and root-level timeouts of episode records (a grid store's rows
+    and `vvlaps run` records carry the same fields)."""
     from vvlaps.report.aggregate import wilson
 
-    rs = validation_records(v)
-    k = sum(r["success"] for r in rs)
+    k, n = sum(r["success"] for r in episodes), len(episodes)
     return {
-        "episodes": len(rs),
+        "episodes": n,
         "successes": k,
-        "wilson95": wilson(k, len(rs)),
-        "root_level_timeouts": sum(r["root_level_timeout"] for r in rs),
-        "budgets": sorted({r["budget_s"] for r in rs}),
-        "starts": sorted([r["task_id"], r["reset_seed"]] for r in rs),
+        "wilson95": wilson(k, n),
+        "budgets": sorted({r["budget_s"] for r in episodes}),
+        "root_level_timeouts": sum(r["root_level_timeout"] for r in episodes),
     }
+
+
+def validated(v: Variant) -> dict[str, Any]:
+    rs = validation_records(v)
+    return {**outcomes(rs), "starts": sorted([r["task_id"], r["reset_seed"]] for r in rs)}
 
 
 def planned(db: str, budget: float | None = None) -> dict[str, Any]:
     """V-VLAPS episodes of a grid store (at ``budget`` seconds, or all): success, root-level timeouts, and the
     root children's Q_θ."""
-    from vvlaps.report.aggregate import wilson
     from vvlaps.store import ResultStore
 
     with ResultStore(db) as store:
         rows = [r for r in store.episodes() if r["condition"] == "vvlaps" and budget in (None, r["budget_s"])]
-    k, n = sum(r["success"] for r in rows), len(rows)
     spreads, lows, highs = [], [], []
     for r in rows:
         for d in r["decision_stats"]:
@@ -115,11 +118,7 @@ def planned(db: str, budget: float | None = None) -> dict[str, Any]:
                 lows.append(s["root_min"])
                 highs.append(s["root_max"])
     return {
-        "episodes": n,
-        "successes": k,
-        "wilson95": wilson(k, n),
-        "budgets": sorted({r["budget_s"] for r in rows}),
-        "root_level_timeouts": sum(r["root_level_timeout"] for r in rows),
+        **outcomes(rows),
         "root_spread_mean": float(np.mean(spreads)) if spreads else None,
         "root_q_range": [float(min(lows)), float(max(highs))] if lows else None,
     }
