@@ -9,7 +9,8 @@
 # spatial 81, goal 88, libero_10 38, libero_90 57). Every step is skipped when its output exists, so a stopped
 # run resumes where it stopped. Knobs (environment): OUT (build/assets), PER_TASK demos per task (10), EVERY
 # steps between validations (500), MAX_STEPS the cosine schedule's length (4000), VAL random resets per task per
-# validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise).
+# validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise), NAME the
+# bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all).
 set -euo pipefail
 SUITE=$1
 TARGET=$2
@@ -19,7 +20,8 @@ EVERY=${EVERY:-500}
 MAX_STEPS=${MAX_STEPS:-4000}
 VAL=${VAL:-5}
 VALUE_EPISODES=${VALUE_EPISODES:-6}
-name=${SUITE}
+name=${NAME:-$SUITE}
+MAX_DEMOS=${MAX_DEMOS:-}
 demos="$OUT/${SUITE}_fast_${PER_TASK}.hdf5"
 run="$OUT/runs/$name"              # the training run (resumable) and a copy of it at every validation
 reports="$OUT/reports/$name"
@@ -35,7 +37,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
   val="$reports/val_$s.json"
   if [ ! -f "$val" ]; then
     vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" --stop-after "$EVERY" \
-      --checkpoint-every "$EVERY" --seed 0 --threads 2
+      --checkpoint-every "$EVERY" --seed 0 --threads 2 ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
     vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" --random-resets "$VAL" --workers 2 --out "$val"
   fi

@@ -468,3 +468,22 @@ def test_cli_defaults_are_the_layers(tmp_path):
     both = p.parse_args(["run", "--search", "prune_top_k=5", "expansion=all"])  # valid together, not one by one
     assert both.search == ["prune_top_k=5", "expansion=all"]
     assert _tree(tmp_path) == []
+
+
+def test_a_paper_bundle_not_built_yet_names_its_build_command(tmp_path, monkeypatch, capsys):
+    """`paper-cpu` names one bundle per suite; one not installed gives one line with the command that builds it,
+    and nothing is written (with no bundle shipped at all, so that the test holds once they ship)."""
+    from vvlaps.policies import registry
+
+    empty = tmp_path / "assets"
+    empty.mkdir()
+    monkeypatch.setattr(registry, "shipped_checkpoint", lambda name="compact_libero_object": empty / name)
+    db = tmp_path / "g.sqlite"
+    proc = cli(capsys, "grid", "--preset", "paper-cpu", "--db", str(db), "--no-live")
+    assert proc.returncode == 2
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and "no compact_libero_object_paper bundle is installed" in err[0], err
+    assert "suite_bundle.sh libero_object 37" in err[0]
+    assert not db.exists()
+    proc = cli(capsys, "run", "--policy", "compact:libero_90", "--suite", "libero_90", "--task", "1")
+    assert proc.returncode == 2 and "scripts/suite_bundle.sh libero_90 57" in proc.stderr

@@ -280,7 +280,43 @@ def shift_grid() -> GridConfig:
     )
 
 
-GRID_PRESETS = {"paper": paper_grid, "smoke": smoke_grid, "budget-curve": budget_curve_grid, "shift": shift_grid}
+# Each suite's paper-matched compact bundle (`scripts/suite_bundle.sh`: reactive success near the paper's Octo on
+# that suite, Table 1: 37 / 81 / 88 / 38 / 57 %), for the CPU version of the paper's main table.
+PAPER_BUNDLES = {
+    "libero_object": "compact:libero_object_paper",
+    "libero_spatial": "compact:libero_spatial",
+    "libero_goal": "compact:libero_goal",
+    "libero_10": "compact:libero_10",
+    "libero_90": "compact:libero_90",
+}
+
+
+def paper_cpu_grid() -> GridConfig:
+    """The paper's main table at a CPU's scale: the five suites, each with its paper-matched bundle (and the value
+    head beside it), × VLA, VLAPS, V-VLAPS and V-VLAPS+ at 60 s, tasks 0–9 × init states 0–4 (libero_90: its 10
+    sampled tasks, as in `paper_grid`)."""
+    from vvlaps.sim.suites import SUITES
+
+    return GridConfig(
+        name="paper-cpu",
+        policy=dict(PAPER_BUNDLES),
+        conditions=CONDITIONS,
+        suites=SUITES,
+        tasks="0-9",
+        suite_tasks={"libero_90": {"sample": 10, "seed": 0}},
+        init_states="0-4",
+        budgets=(60.0,),
+        search_preset="paper",
+    )
+
+
+GRID_PRESETS = {
+    "paper": paper_grid,
+    "paper-cpu": paper_cpu_grid,
+    "smoke": smoke_grid,
+    "budget-curve": budget_curve_grid,
+    "shift": shift_grid,
+}
 
 
 def get_grid_preset(name: str) -> GridConfig:

@@ -40,7 +40,31 @@ def resolve_compact(rest: str) -> Path:
     named = shipped_checkpoint().parent / f"compact_{rest}"
     if not Path(rest).exists() and (named / "config.json").is_file():
         return named
+    if not Path(rest).exists() and "/" not in rest and rest in BUILDABLE_BUNDLES:
+        raise ConfigError(
+            f"no compact_{rest} bundle is installed (shipped: {', '.join(shipped_bundles())})",
+            f"build it with `{BUILDABLE_BUNDLES[rest]}` and copy it to {named}, or pass compact:DIR",
+        )
     return Path(rest)
+
+
+# The per-suite bundles of the paper's main table that `scripts/suite_bundle.sh` builds (TARGET: the reactive
+# success of the paper's Octo on that suite, its Table 1), for the one-line error when one is not installed yet.
+BUILDABLE_BUNDLES = {
+    "libero_object_paper": (
+        "NAME=libero_object_paper MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 scripts/suite_bundle.sh libero_object 37"
+    ),
+    "libero_spatial": "scripts/suite_bundle.sh libero_spatial 81",
+    "libero_goal": "scripts/suite_bundle.sh libero_goal 88",
+    "libero_10": "scripts/suite_bundle.sh libero_10 38",
+    "libero_90": "scripts/suite_bundle.sh libero_90 57",
+}
+
+
+def shipped_bundles() -> list[str]:
+    """Names of the compact-VLA bundles in the package (``compact:NAME``)."""
+    root = shipped_checkpoint().parent
+    return sorted(p.name[len("compact_") :] for p in root.glob("compact_*") if (p / "config.json").is_file())
 
 
 def _beside(policy: Policy, name: str, what: str, flag: str) -> Path:
