@@ -25,6 +25,10 @@ CASES = [
     ("libero_goal", 5, 2),  # push the plate along an L-shaped path
     ("libero_10", 4, 0),  # two mugs (rim grasp clear of the handle) onto two plates
     ("libero_90", 52, 0),  # libero_10's planner on a libero_90 task (one of the paper's 10 sampled)
+    # Both failed (400 steps) before: the drawer was shut last, and the bowl to go on top sat under it (task 1);
+    # a bowl in front of the bar stopped the fingers coming down, now they press the face beside it (task 22).
+    ("libero_90", 1, 0),
+    ("libero_90", 22, 0),
 ]
 
 
@@ -128,3 +132,16 @@ def test_expert_is_deterministic():
         assert np.all(np.abs(np.array(runs[0].actions)) <= 1.0)
     finally:
         sim.close()
+
+
+def test_a_drawer_is_shut_first_unless_something_goes_into_it():
+    from vvlaps.policies.experts.suites import step_order
+
+    def kinds(suite: str, task_id: int) -> list[str]:
+        goal = tuple(get_task(suite, task_id).problem.goal)
+        return [p[0] for p in sorted(goal, key=lambda p: step_order(p, goal))]
+
+    assert kinds("libero_90", 1) == ["close", "on"]  # the bowl goes on top of the cabinet
+    assert kinds("libero_90", 3) == ["in", "close"]  # the butter goes into the drawer
+    assert kinds("libero_10", 3) == ["in", "close"]
+    assert kinds("libero_10", 9) == ["in", "close"]  # the microwave's door, likewise

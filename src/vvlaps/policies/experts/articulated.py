@@ -14,6 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
+from vvlaps.policies.experts.geometry import obstacle_top
 from vvlaps.policies.experts.grasps import closing_yaw, gripper_clearance
 from vvlaps.policies.experts.motion import (
     CLOSE,
@@ -265,6 +266,12 @@ class PushDrawer(Phased):
     # at -0.0013, and LIBERO wants q > 0); 5 mm up it shuts (seeds 1-4: q = +0.0002..0.0006), 1-2 cm up the
     # hand meets the drawer above sooner.
     height: float = 0.005
+    fixture: str = ""  # the cabinet, not an obstacle in front of its own handle
+    # Press the drawer's face beside the bar when something stands in front of the bar: a bowl beside libero_90's
+    # white cabinet reaches 5 mm over the bottom drawer's bar and stops the fingers coming down (task 22, seeds
+    # 0, 2, 3). Pressing higher instead meets the drawer above: the bottom drawer's face ends ~1 cm over its bar.
+    offsets: tuple[float, ...] = (0.0, 0.045, -0.045, 0.075, -0.075)
+    offset: float | None = field(default=None, init=False)
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
@@ -273,6 +280,9 @@ class PushDrawer(Phased):
         out = -axis * self.direction
         out = np.array([out[0], out[1], 0.0]) / (np.linalg.norm(out[:2]) + 1e-9)  # the way the drawer opens
         handle = outermost_part(scene, self.joint, out)
+        if self.offset is None:
+            self.offset = self._clear_offset(scene, handle, out)
+        handle = handle + np.array([-out[1], out[0], 0.0]) * self.offset
         yaw = float(np.arctan2(out[1], out[0]))  # fingers side by side along the bar: close across `out`
         # Lean the hand back from the push: its body (2.4 cm above the fingertips, 3.5 cm either side of them
         # along the push) otherwise meets the drawer above before the drawer is shut (seen at q = -0.06).
@@ -282,6 +292,20 @@ class PushDrawer(Phased):
         if (q - self.goal_q) * self.direction >= 0 and self.phase not in (ShutPhase.RETREAT, ShutPhase.DONE):
             self.go(ShutPhase.RETREAT)
         return self.run_phases(ShutNow(scene, handle, out, mat))
+
+    def _clear_offset(self, scene: Scene, handle: np.ndarray, out: np.ndarray) -> float:
+        """The first of `offsets` along the bar where nothing within 2 cm of the fingers' way down and in stands
+        higher than 1.5 cm under the bar; failing that, the one with the lowest obstacle."""
+        across = np.array([-out[1], out[0], 0.0])
+        exclude = {self.fixture} if self.fixture else set()
+
+        def top(off: float) -> float:
+            at = handle + across * off
+            return obstacle_top(scene, (at + out * 0.05)[:2], at[:2], 0.0, exclude)
+
+        tops = [top(o) for o in self.offsets]
+        clear = [o for o, t in zip(self.offsets, tops, strict=True) if t < handle[2] - 0.015]
+        return clear[0] if clear else self.offsets[int(np.argmin(tops))]
 
     def _start(self, now: ShutNow) -> np.ndarray:
         return now.handle + now.out * 0.05

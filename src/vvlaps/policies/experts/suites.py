@@ -113,8 +113,8 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
         fixture, joint = drawer_joint(pred[1])
         return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.15)]
     if kind == "close" and is_drawer_region(pred[1]):
-        _, joint = drawer_joint(pred[1])
-        return [PushDrawer(joint=joint, goal_q=0.002)]
+        fixture, joint = drawer_joint(pred[1])
+        return [PushDrawer(joint=joint, fixture=fixture, goal_q=0.0003)]  # LIBERO: shut once q > 0
     if kind == "close":  # a hinged door (the microwave)
         return [CloseDoor(joint=door_joint(pred[1]))]
     if kind == "turnon":
@@ -147,11 +147,32 @@ def plan_goal(task: TaskSpec) -> list[Skill]:
     return skills
 
 
+def fixture_of(region: str) -> str:
+    """The fixture a region site belongs to: ``wooden_cabinet_1_top_region`` -> ``wooden_cabinet_1``."""
+    parts = region.split("_")
+    for i in range(len(parts) - 1, 0, -1):
+        if parts[i].isdigit():
+            return "_".join(parts[: i + 1])
+    return region
+
+
+def step_order(pred: tuple[str, ...], goal: tuple[tuple[str, ...], ...]) -> int:
+    """Turning the stove on comes first (a pot on the burner would sit next to the knob). Closing comes last when
+    an object goes into that fixture (the drawer or door must stay open for it), else first: an open drawer hangs
+    over what stands next to its cabinet (libero_90 task 1: the bowl to go on top, under the open top drawer)."""
+    if pred[0] == "turnon":
+        return 0
+    if pred[0] == "close":
+        shut = fixture_of(pred[1])
+        fills = any(p[0] == "in" and fixture_of(p[2]) == shut for p in goal)
+        return 3 if fills else 1
+    return 2
+
+
 def plan_10(task: TaskSpec) -> list[Skill]:
-    """libero_10: two or three predicates per task. Turning the stove on comes first (a pot on the burner would
-    sit next to the knob), closing last (the drawer or door must stay open for the object that goes in)."""
-    order = {"turnon": 0, "on": 1, "in": 1, "close": 2}
-    preds = sorted(task.problem.goal, key=lambda p: order.get(p[0], 1))
+    """libero_10 (and libero_90): one to three predicates per task, in `step_order`."""
+    goal = tuple(task.problem.goal)
+    preds = sorted(goal, key=lambda p: step_order(p, goal))
     offsets = shared_site_offsets(preds)
     skills: list[Skill] = [Settle()]
     for i, pred in enumerate(preds):
