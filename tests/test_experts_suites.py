@@ -29,6 +29,7 @@ CASES = [
     # a bowl in front of the bar stopped the fingers coming down, now they press the face beside it (task 22).
     ("libero_90", 1, 0),
     ("libero_90", 22, 0),
+    ("libero_90", 73, 0),  # the book turned 45° to fit the caddy's slot, placed by its box (failed before)
 ]
 
 

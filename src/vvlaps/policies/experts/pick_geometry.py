@@ -43,6 +43,7 @@ class PickPlaceParams:
     still: float = np.inf  # descend only once the hand moved less than this over the last chunk (no overshoot)
     place_tol: float = 0.016  # xy error of the carried object before lowering
     release_tol: float = np.inf  # ... and before releasing (LIBERO's On allows 3 cm; a hanging bowl swings)
+    align: bool = False  # turn an elongated object's long side along an "in" region's long side (`align_turn`)
 
 
 class Grasp(Protocol):
@@ -71,6 +72,7 @@ class PickGeometry(Phased):
     target_fn: Callable[[Scene], tuple[np.ndarray, float]] | None = None  # overrides the (xy, bottom z) target
     relation: str = "on"  # the BDDL predicate this skill makes true ("in" or "on")
     yaw: float = field(default=0.0, init=False)  # the hand's yaw in this attempt
+    aligned: bool = field(default=False, init=False)  # the held object was turned to fit its slot (`align_turn`)
 
     def _object_box(self, scene: Scene) -> tuple[np.ndarray, float, float]:
         lo, hi = scene.aabbs[self.obj]
@@ -90,9 +92,17 @@ class PickGeometry(Phased):
         return self.grasp.pose(scene, self.obj)
 
     def _ref_xy(self, scene: Scene) -> np.ndarray:
-        """The point of the object that is brought over the target."""
-        if self.params.place_ref == "origin":
+        """The point of the object that is brought over the target: its body origin (what In/On test), or its box
+        centre; an object turned into a slot (`align_turn`) goes by the centre of its own box, which fits the slot
+        (the book's origin sits 1.2 cm off its middle: placed by it, the book met the slot's end wall)."""
+        if self.params.place_ref == "origin" and not self.aligned:
             return scene.objects[self.obj].pos[:2]
+        if self.aligned:
+            from vvlaps.policies.experts.grasps import quat_mat
+
+            lo, hi = scene.local_aabbs[self.obj]
+            pose = scene.objects[self.obj]
+            return (pose.pos + quat_mat(pose.quat) @ ((lo + hi) / 2.0))[:2]
         return self._object_box(scene)[0][:2]
 
     def _target_point(self, scene: Scene) -> tuple[np.ndarray, float]:
@@ -166,6 +176,28 @@ class PickGeometry(Phased):
             return min(safe, key=lambda y: abs(y - here))
         return max(options, key=margin)
 
+    def align_turn(self, scene: Scene) -> float | None:
+        """How far (rad, within ±90°) to turn the held object about z so that its long side lies along the long side
+        of the "in" target's region, when it would not fit across it: libero_90 task 73's book stands 45° turned
+        on the desk, 11 × 2.9 cm, and the caddy's front slot is 5.7 cm deep (the book stalled on the slot's walls).
+        None for round or squat objects, other relations, or with `params.align` off."""
+        if not self.params.align or self.relation != "in" or self.target not in scene.sites:
+            return None
+        from vvlaps.policies.experts.geometry import site_half_extents
+        from vvlaps.policies.experts.grasps import quat_mat, wrap_yaw
+
+        lo, hi = scene.local_aabbs[self.obj]
+        size = (hi - lo)[:2]
+        long_axis = int(np.argmax(size))
+        half = site_half_extents(scene, self.target)[:2]
+        slot = float(half.min()) < 0.03 and float(half.max()) > 2 * float(half.min())  # (a caddy's, not a basket)
+        if not slot or size[long_axis] < 1.5 * size[1 - long_axis] or size[long_axis] < 2 * float(half.min()):
+            return None
+        world = quat_mat(scene.objects[self.obj].quat)[:, long_axis]
+        obj_yaw = float(np.arctan2(world[1], world[0]))
+        region_yaw = 0.0 if half[0] >= half[1] else np.pi / 2
+        return wrap_yaw(region_yaw - obj_yaw)  # the object is symmetric under a half turn, like the hand
+
     def _slide_target(self, scene: Scene) -> np.ndarray | None:
         """Where to move the hand, at grasp height + 2 cm, so that nothing is above the object; None if clear."""
         return slide_out(scene, self.obj)
@@ -182,7 +214,7 @@ class PickGeometry(Phased):
 
     def _mat(self, scene: Scene, pos, yaw: float | None = None) -> np.ndarray:
         mat = yawed(TOP_DOWN, self.yaw if yaw is None else yaw)
-        if self.params.tilt is None:
+        if self.params.tilt is None or self.aligned:  # a lean would tip the object across its slot
             return mat
         return reach_tilt(mat, scene.robot_base, pos, *self.params.tilt)
 

@@ -175,6 +175,9 @@ class PickPlace(PickGeometry):
         if self.closed_steps >= p.close_steps + now.chunk_len:  # command saturated and fingers settled
             if self.holding(scene):
                 self.go(PickPhase.LIFT)
+                turn = self.align_turn(scene)
+                self.aligned = turn is not None
+                self.yaw += turn or 0.0  # the hand turns it while lifting and carrying
                 self.slide = self._slide_target(scene) if p.carry_clearance is not None else None
                 self.carry_z = self._carry_height(scene)
             else:
@@ -270,6 +273,7 @@ class PickPlace(PickGeometry):
 
     def retry(self) -> None:
         self.carry_z = None
+        self.aligned = False
         super().retry()
 
 

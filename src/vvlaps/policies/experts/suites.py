@@ -37,6 +37,7 @@ def table_params(**overrides) -> PickPlaceParams:
         damping=0.5,
         tilt=TILT,
         wrist=True,
+        align=True,
     )
     base.update(overrides)
     return PickPlaceParams(**base)
