@@ -30,6 +30,9 @@ CASES = [
     ("libero_90", 1, 0),
     ("libero_90", 22, 0),
     ("libero_90", 73, 0),  # the book turned 45° to fit the caddy's slot, placed by its box (failed before)
+    # The butter carried turned into the top drawer, the hand turned back, the drawer shut from the yaw that
+    # leaves the wrist room (failed before: the hand met the cabinet's top, then joint 7's limit).
+    ("libero_90", 3, 0),
 ]
 
 

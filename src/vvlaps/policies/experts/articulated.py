@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
-from vvlaps.policies.experts.geometry import obstacle_top
+from vvlaps.policies.experts.geometry import azimuth, obstacle_top, wrist_margin
 from vvlaps.policies.experts.grasps import closing_yaw, gripper_clearance
 from vvlaps.policies.experts.motion import (
     CLOSE,
@@ -272,6 +272,7 @@ class PushDrawer(Phased):
     # 0, 2, 3). Pressing higher instead meets the drawer above: the bottom drawer's face ends ~1 cm over its bar.
     offsets: tuple[float, ...] = (0.0, 0.045, -0.045, 0.075, -0.075)
     offset: float | None = field(default=None, init=False)
+    half_turn: bool | None = field(default=None, init=False)  # the push yaw plus a half turn (chosen once)
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
@@ -283,11 +284,19 @@ class PushDrawer(Phased):
         if self.offset is None:
             self.offset = self._clear_offset(scene, handle, out)
         handle = handle + np.array([-out[1], out[0], 0.0]) * self.offset
-        yaw = float(np.arctan2(out[1], out[0]))  # fingers side by side along the bar: close across `out`
+        yaw = float(np.arctan2(out[1], out[0])) + np.pi / 2  # fingers side by side along the bar
+        if self.half_turn is None:
+            # The hand is symmetric under a half turn about its fingers: of the two yaws, the one that leaves the
+            # Panda's last joint more room. The other may lie through its limit from where the hand is (seen:
+            # libero_90 task 3, the hand stuck turned sideways 40 cm over the cabinet).
+            az = azimuth(scene, handle)
+            room = [max(wrist_margin(yaw + k * np.pi, az) for k in (t - 2, t, t + 2)) for t in (0, 1)]
+            self.half_turn = room[1] > room[0]
+        yaw += np.pi if self.half_turn else 0.0
         # Lean the hand back from the push: its body (2.4 cm above the fingertips, 3.5 cm either side of them
         # along the push) otherwise meets the drawer above before the drawer is shut (seen at q = -0.06).
         push_dir = -out
-        mat = axis_rotation(np.array([push_dir[1], -push_dir[0], 0.0]), self.lean) @ yawed(TOP_DOWN, yaw + np.pi / 2)
+        mat = axis_rotation(np.array([push_dir[1], -push_dir[0], 0.0]), self.lean) @ yawed(TOP_DOWN, yaw)
         handle = handle + np.array([0.0, 0.0, self.height])
         if (q - self.goal_q) * self.direction >= 0 and self.phase not in (ShutPhase.RETREAT, ShutPhase.DONE):
             self.go(ShutPhase.RETREAT)

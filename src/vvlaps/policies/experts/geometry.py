@@ -20,6 +20,18 @@ def site_half_extents(scene: Scene, site: str) -> np.ndarray:
     return np.abs(rot @ scene.site_sizes[site])
 
 
+def wrist_margin(yaw: float, azimuth: float) -> float:
+    """Room (rad) left to the Panda's last joint (limits ±2.9) for a top-down hand at ``yaw`` (unwrapped) whose
+    position lies at ``azimuth`` around the robot's base: q7 ≈ 0.8 - (yaw - azimuth), measured within 0.05."""
+    return 2.9 - abs(0.8 - (yaw - azimuth))
+
+
+def azimuth(scene: Scene, point) -> float:
+    """Direction (rad) of ``point`` around the robot's base."""
+    d = np.asarray(point, dtype=np.float64)[:2] - scene.robot_base[:2]
+    return float(np.arctan2(d[1], d[0]))
+
+
 def eef_yaw(mat: np.ndarray) -> float:
     """Yaw about world z of a grip-site frame that is `TOP_DOWN` turned by that yaw."""
     return float(np.arctan2(-mat[0, 0], mat[1, 0]))
@@ -100,4 +112,4 @@ def slide_out(scene: Scene, obj: str) -> np.ndarray | None:
     return None
 
 
-__all__ = ["eef_yaw", "obstacle_top", "site_half_extents", "slide_out"]
+__all__ = ["azimuth", "eef_yaw", "obstacle_top", "site_half_extents", "slide_out", "wrist_margin"]

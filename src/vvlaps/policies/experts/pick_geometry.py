@@ -11,7 +11,7 @@ from typing import Protocol
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
-from vvlaps.policies.experts.geometry import eef_yaw, obstacle_top, site_half_extents, slide_out
+from vvlaps.policies.experts.geometry import azimuth, eef_yaw, obstacle_top, site_half_extents, slide_out, wrist_margin
 from vvlaps.policies.experts.motion import TOP_DOWN, reach_tilt, xy_dist, yawed
 from vvlaps.sim.types import Scene
 
@@ -71,6 +71,9 @@ class PickGeometry(Phased):
     grasp: Grasp | None = None  # None: the libero_object grasp (box centre, yaw 0, height rule below)
     target_fn: Callable[[Scene], tuple[np.ndarray, float]] | None = None  # overrides the (xy, bottom z) target
     relation: str = "on"  # the BDDL predicate this skill makes true ("in" or "on")
+    # A horizontal direction for the hand's long side (its closing axis) while it carries the object there:
+    # into a drawer, along the cabinet's front edge (`carry_turn`).
+    closing_along: Callable[[Scene], np.ndarray] | None = None
     yaw: float = field(default=0.0, init=False)  # the hand's yaw in this attempt
     aligned: bool = field(default=False, init=False)  # the held object was turned to fit its slot (`align_turn`)
 
@@ -163,11 +166,10 @@ class PickGeometry(Phased):
         if not self.params.wrist:
             return min(options, key=lambda y: abs(y - here))
         goal_xy, _ = self._target_point(scene)
-        base = scene.robot_base[:2]
-        azimuths = [float(np.arctan2(*(np.asarray(p)[:2] - base)[::-1])) for p in (grasp_pos, goal_xy)]
+        azimuths = [azimuth(scene, p) for p in (grasp_pos, goal_xy)]
 
         def margin(yaw: float) -> float:
-            return min(2.9 - abs(0.8 - (yaw - az)) for az in azimuths)
+            return min(wrist_margin(yaw, az) for az in azimuths)
 
         # the nearest yaw that keeps 0.35 rad of margin (a far one makes the hand turn half a turn, through the
         # joint's limit when the turn goes the short way round); failing that, the one with most margin
@@ -175,6 +177,17 @@ class PickGeometry(Phased):
         if safe:
             return min(safe, key=lambda y: abs(y - here))
         return max(options, key=margin)
+
+    def carry_turn(self, scene: Scene) -> float:
+        """How far (rad, within ±90°) to turn the hand about z after the grasp so that it closes along
+        `closing_along`: a box grasped across its short side closes along the way a drawer opens, and the hand's
+        21 cm long side then meets the cabinet's top over the drawer (libero_90 task 3: the butter stopped 2 cm
+        above the drawer's floor for good). 0 without `closing_along`."""
+        if self.closing_along is None:
+            return 0.0
+        from vvlaps.policies.experts.grasps import closing_yaw, wrap_yaw
+
+        return wrap_yaw(closing_yaw(self.closing_along(scene)) - self.yaw)
 
     def align_turn(self, scene: Scene) -> float | None:
         """How far (rad, within ±90°) to turn the held object about z so that its long side lies along the long side

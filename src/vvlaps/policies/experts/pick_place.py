@@ -71,6 +71,7 @@ class PickPlace(PickGeometry):
     travel_z: float | None = field(default=None, init=False)
     slide: np.ndarray | None = field(default=None, init=False)
     z_push: float = field(default=0.0, init=False)  # aim this far below the grasp height (grows while short)
+    turned: float = field(default=0.0, init=False)  # how far the hand turned the held object (rad, about z)
 
     def _open_cmd(self, scene: Scene) -> float:
         """Gripper command on the way to a grasp: open, or to the grasp's pre-shape (`RimGrasp.preshape`: half
@@ -177,7 +178,8 @@ class PickPlace(PickGeometry):
                 self.go(PickPhase.LIFT)
                 turn = self.align_turn(scene)
                 self.aligned = turn is not None
-                self.yaw += turn or 0.0  # the hand turns it while lifting and carrying
+                self.turned = (turn or 0.0) + self.carry_turn(scene)
+                self.yaw += self.turned  # the hand turns it while lifting and carrying
                 self.slide = self._slide_target(scene) if p.carry_clearance is not None else None
                 self.carry_z = self._carry_height(scene)
             else:
@@ -250,13 +252,19 @@ class PickPlace(PickGeometry):
         if now.scene.gripper_closure < 0.05:
             self.go(PickPhase.RETREAT if self.params.retreat > 0 else PickPhase.DONE)
             self.last_z = float(now.eef[2])
+            # Turn the hand back as it rises: the next skill's pose may lie beyond the wrist's limit from the
+            # turned one (libero_90 task 3: closing the drawer after the butter went in turned, the arm rose to
+            # 1.5 m against joint 7 and stayed there).
+            self.yaw -= self.turned
+            self.turned = 0.0
             return None
         return self._act(now.scene, now.eef, OPEN)
 
     def on_retreat(self, now: PickNow) -> np.ndarray | None:
         eef = now.eef
         goal_z = (self.last_z or eef[2]) + self.params.retreat
-        if eef[2] > goal_z - 0.01:
+        upright = np.linalg.norm(rotation_error(now.scene.eef_mat, self._mat(now.scene, eef))) < 0.3
+        if eef[2] > goal_z - 0.01 and upright:
             self.go(PickPhase.DONE)
             return None
         return self._act(now.scene, [eef[0], eef[1], goal_z], OPEN)
@@ -274,6 +282,8 @@ class PickPlace(PickGeometry):
     def retry(self) -> None:
         self.carry_z = None
         self.aligned = False
+        self.yaw -= self.turned
+        self.turned = 0.0
         super().retry()
 
 

@@ -129,9 +129,15 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
         def drop_point(scene: Scene) -> tuple[np.ndarray, float]:
             return drawer_drop_point(scene, region, joint, obj)
 
+        def front_edge(scene: Scene) -> np.ndarray:
+            out = scene.joint_axes[joint]
+            return np.array([-out[1], out[0], 0.0])
+
         place = pick_place(
             obj, region, "in", drop_point, release_on_stall=False, place_clearance=0.006, place_offset=place_offset
         )
+        if not (is_bowl(obj) or "mug" in obj):  # a rim grasp is radial: any side of a round object will do
+            place.closing_along = front_edge
         return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True), place]
     if is_pushed(pred):
         return [Push(obj=pred[1], target=pred[2], max_retries=6)]
