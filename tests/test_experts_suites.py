@@ -33,6 +33,7 @@ CASES = [
     # The butter carried turned into the top drawer, the hand turned back, the drawer shut from the yaw that
     # leaves the wrist room (failed before: the hand met the cabinet's top, then joint 7's limit).
     ("libero_90", 3, 0),
+    ("libero_90", 42, 0),  # the pan dragged by its handle under the shelf's board (failed before)
 ]
 
 

@@ -30,6 +30,7 @@ class PickPlaceParams:
     min_finger_gap: float = 0.002  # fingers closer than this hold nothing
     # --- used by the other suites; the defaults keep the libero_object behaviour -----------------------------
     carry_clearance: float | None = None  # if set, carry with the object's bottom this far above every obstacle
+    slide_lift: float | None = None  # if set, carry only this far above the grasp height, under a board overhead
     max_lift: float = 0.42  # ... but never lift the grip site more than this above where it grasped
     place_ref: str = "aabb"  # "aabb": box centre over the target; "origin": body origin (what On/In check)
     retreat: float = 0.0  # after releasing, rise this far before the skill ends (the next skill starts clear)
@@ -147,6 +148,10 @@ class PickGeometry(Phased):
 
     def _carry_height(self, scene: Scene) -> float:
         p = self.params
+        # (A pan dragged under a shelf's board: lifted by its handle, even by 1 cm, it tips and its rim catches the
+        # board; 0 keeps it flat on the table.)
+        if p.slide_lift is not None:
+            return float(scene.eef_pos[2] + p.slide_lift)
         if p.carry_clearance is None:
             return p.carry_height
         lo, hi = scene.aabbs[self.obj]

@@ -228,7 +228,9 @@ class PickPlace(PickGeometry):
             self.last_z = None
             return None
         xy = goal_xy + (now.eef[:2] - ref)  # move the object, not the hand, over the target
-        return self._act(now.scene, [xy[0], xy[1], self._carry_z()], CLOSE)
+        # (a pan dragged by its handle at full speed slips out of the fingers: slide at half speed)
+        speed = 1.0 if self.params.slide_lift is None else 0.5
+        return self._act(now.scene, [xy[0], xy[1], self._carry_z()], CLOSE, speed=speed)
 
     def on_lower(self, now: PickNow) -> np.ndarray | None:
         p, scene, eef = self.params, now.scene, now.eef

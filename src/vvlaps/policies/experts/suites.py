@@ -52,7 +52,29 @@ def grasp_for(name: str):
         return RimGrasp()
     if "mug" in name:
         return MugGrasp()
+    if "frypan" in name:
+        # By the handle, 2.5 cm wide: the pan is 20 cm across. LIBERO's chefmate_8_frypan has its handle along its
+        # local +x (local box x -0.097..0.259, the pan's rim 5.8 cm high): 3/4 along it, 1.4 cm under its top.
+        return BoxGrasp(along="y", shift=(0.064, 0.0), top_depth=0.014)
     return BoxGrasp()
+
+
+def is_under(region: str) -> bool:
+    """A region under a board (a shelf's lower compartment): an object goes in sideways, not from above."""
+    return "shelf" in region and region.endswith("_bottom_region")
+
+
+def nearest_in(region: str, obj: str, margin: float = 0.025) -> Callable[[Scene], tuple[np.ndarray, float]]:
+    """The place target (xy, bottom z) nearest the object's origin inside ``region``'s box, ``margin`` in from its
+    sides: the least way to slide (the box's centre would put a pan's far rim against the shelf's back)."""
+    from vvlaps.policies.experts.geometry import site_half_extents
+
+    def target(scene: Scene) -> tuple[np.ndarray, float]:
+        c, half = scene.sites[region].pos, site_half_extents(scene, region)
+        lo, hi = c[:2] - half[:2] + margin, c[:2] + half[:2] - margin
+        return np.clip(scene.objects[obj].pos[:2], lo, hi), float(c[2] - half[2])
+
+    return target
 
 
 def pick_place(
@@ -141,6 +163,8 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
         return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True), place]
     if is_pushed(pred):
         return [Push(obj=pred[1], target=pred[2], max_retries=6)]
+    if kind == "in" and is_under(pred[2]):  # dragged in along the table (libero_90 task 42: 0/8 -> 14/16)
+        return [pick_place(pred[1], pred[2], "in", nearest_in(pred[2], pred[1]), slide_lift=0.0)]
     if kind in ("on", "in"):
         return [pick_place(pred[1], pred[2], kind, place_offset=place_offset)]
     raise ValueError(f"no skill for {pred}")
