@@ -10,7 +10,10 @@
 # run resumes where it stopped. Knobs (environment): OUT (build/assets), PER_TASK demos per task (10), EVERY
 # steps between validations (500), MAX_STEPS the cosine schedule's length (4000), VAL random resets per task per
 # validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise), NAME the
-# bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all).
+# bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the training run's and
+# reports' folder name (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never resumes another's).
+# A build whose best validation misses the target by more than 10 points stops there (exit 3), before the
+# evaluation and the value data: add demonstrations or steps and run it again under another TAG.
 set -euo pipefail
 SUITE=$1
 TARGET=$2
@@ -23,8 +26,9 @@ VALUE_EPISODES=${VALUE_EPISODES:-6}
 name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
 demos="$OUT/${SUITE}_fast_${PER_TASK}.hdf5"
-run="$OUT/runs/$name"              # the training run (resumable) and a copy of it at every validation
-reports="$OUT/reports/$name"
+tag=${TAG:-$name}
+run="$OUT/runs/$tag"               # the training run (resumable) and a copy of it at every validation
+reports="$OUT/reports/$tag"
 mkdir -p "$run" "$reports"
 
 [ -f "$demos" ] || vvlaps demos generate --suite "$SUITE" --per-task "$PER_TASK" --render fast --seed 0 \
@@ -59,6 +63,11 @@ json.dump({"target_percent": target, "validation_percent": dict(sorted(rates.ite
 print(f"chosen: {best} steps ({rates[best]:.0f} % on validation, target {target:.0f} %)")
 EOF
 steps=$(python -c "import json,sys; print(json.load(open(sys.argv[1]))['chosen_steps'])" "$choice")
+miss=$(python -c "import json,sys; d=json.load(open(sys.argv[1])); print(int(abs(d['validation_percent'][str(d['chosen_steps'])] - d['target_percent']) > 10))" "$choice")
+if ((miss)); then
+  echo "[$name] no validated step count within 10 points of $TARGET % (see $choice): more demonstrations (PER_TASK) or steps (MAX_STEPS), under another TAG" >&2
+  exit 3
+fi
 ck="$OUT/compact_$name"
 if [ ! -f "$ck/model.safetensors" ]; then
   rm -rf "$ck" && cp -r "$run/step_$steps" "$ck"
