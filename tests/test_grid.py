@@ -441,6 +441,20 @@ def test_paper_preset_yaml_and_the_missing_ray_message(art, tmp_path, monkeypatc
     assert not (tmp_path / "r.sqlite").exists()
 
 
+def test_paper_cpu_preset_plans_one_bundle_per_suite():
+    """`paper-cpu`: 5 suites x 10 tasks (libero_90's sample) x 5 init states x (VLA + 3 planners at 60 s), each
+    suite under its own bundle (here all five replaced by one, as the bundles need not be installed)."""
+    from vvlaps.grid.config import PAPER_BUNDLES, get_grid_preset, select_tasks
+
+    preset = get_grid_preset("paper-cpu")
+    assert preset.policy == PAPER_BUNDLES and set(PAPER_BUNDLES) == set(preset.suites)
+    one = ",".join(f"{s}=compact:libero_object_weak" for s in preset.suites)
+    plan = _plan(["grid", "--preset", "paper-cpu", "--policy", one, "--allow-suite-mismatch"])
+    assert len(plan.jobs) == 5 * 10 * 5 * 4 and {j.budget_s for j in plan.jobs} == {None, 60.0}
+    assert plan.resolved["tasks"]["libero_90"] == select_tasks({"sample": 10, "seed": 0}, 90)
+    assert {j.condition for j in plan.jobs} == {"vla", "vlaps", "vvlaps", "vvlaps-plus"}
+
+
 def test_one_policy_per_suite(art, tmp_path, capsys):
     """``--policy suite=SPEC,...``: each suite's episodes run that suite's policy; a spec given for every suite and
     the same spec per suite give the same episode keys; a mapping must name every suite and only real ones."""
