@@ -444,7 +444,8 @@ def test_paper_preset_yaml_and_the_missing_ray_message(art, tmp_path, monkeypatc
 def test_paper_cpu_preset_plans_one_bundle_per_suite():
     """`paper-cpu`: 5 suites x 10 tasks (libero_90's sample) x 5 init states x (VLA + 3 planners at 60 s), each
     suite under its own bundle (here all five replaced by one, as the bundles need not be installed)."""
-    from vvlaps.grid.config import PAPER_BUNDLES, get_grid_preset, select_tasks
+    from vvlaps.grid.config import select_tasks
+    from vvlaps.grid.presets import PAPER_BUNDLES, get_grid_preset
 
     preset = get_grid_preset("paper-cpu")
     assert preset.policy == PAPER_BUNDLES and set(PAPER_BUNDLES) == set(preset.suites)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from vvlaps.grid.config import get_grid_preset
+from vvlaps.grid.presets import get_grid_preset
 from vvlaps.report.markup import Table
 from vvlaps.report.shift import drop, shift_rows, shift_section
 

@@ -21,7 +21,8 @@ GRID_FLAGS = tuple(name for name in _FIELDS if name not in _BY_HAND)
 
 def _grid_config(args: argparse.Namespace) -> GridConfig:
     """Preset (base) < YAML file < flags: a flag always wins, so a YAML grid can be narrowed for a quick look."""
-    from vvlaps.grid.config import get_grid_preset, load_grid_config
+    from vvlaps.grid.config import load_grid_config
+    from vvlaps.grid.presets import get_grid_preset
     from vvlaps.search.config import parse_overrides
 
     base = get_grid_preset(args.preset) if args.preset else None

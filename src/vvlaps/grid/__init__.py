@@ -17,12 +17,13 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from vvlaps.grid.config import GridConfig, get_grid_preset, load_grid_config
+    from vvlaps.grid.config import GridConfig, load_grid_config
     from vvlaps.grid.driver import GridPlan, run_grid
+    from vvlaps.grid.presets import get_grid_preset
 
 _EXPORTS = {
     "GridConfig": "config",
-    "get_grid_preset": "config",
+    "get_grid_preset": "presets",
     "load_grid_config": "config",
     "GridPlan": "driver",
     "run_grid": "driver",
