@@ -7,8 +7,9 @@
 #
 # TARGET_PERCENT is the reactive success of the paper's Octo on that suite (Neary et al., Table 1: object 37,
 # spatial 81, goal 88, libero_10 38, libero_90 57). Every step is skipped when its output exists, so a stopped
-# run resumes where it stopped. Knobs (environment): OUT (build/assets), PER_TASK demos per task (10), EVERY
-# steps between validations (500), MAX_STEPS the cosine schedule's length (4000), VAL random resets per task per
+# run resumes where it stopped. Knobs (environment): OUT (build/assets), PER_TASK demos per task (50: 10 left
+# libero_spatial at 8-12 % after 1500 steps, docs/design.md), EVERY steps between validations (1000), MAX_STEPS the
+# cosine schedule's length (10000, the strong libero_object bundle's), VAL random resets per task per
 # validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise), NAME the
 # bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the training run's and
 # reports' folder name (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never resumes another's).
@@ -18,9 +19,9 @@ set -euo pipefail
 SUITE=$1
 TARGET=$2
 OUT=${OUT:-build/assets}
-PER_TASK=${PER_TASK:-10}
-EVERY=${EVERY:-500}
-MAX_STEPS=${MAX_STEPS:-4000}
+PER_TASK=${PER_TASK:-50}
+EVERY=${EVERY:-1000}
+MAX_STEPS=${MAX_STEPS:-10000}
 VAL=${VAL:-5}
 VALUE_EPISODES=${VALUE_EPISODES:-6}
 name=${NAME:-$SUITE}

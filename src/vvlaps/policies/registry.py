@@ -52,7 +52,8 @@ def resolve_compact(rest: str) -> Path:
 # success of the paper's Octo on that suite, its Table 1), for the one-line error when one is not installed yet.
 BUILDABLE_BUNDLES = {
     "libero_object_paper": (
-        "NAME=libero_object_paper MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 scripts/suite_bundle.sh libero_object 37"
+        "NAME=libero_object_paper PER_TASK=10 MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 "
+        "scripts/suite_bundle.sh libero_object 37"
     ),
     "libero_spatial": "scripts/suite_bundle.sh libero_spatial 81",
     "libero_goal": "scripts/suite_bundle.sh libero_goal 88",
