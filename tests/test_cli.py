@@ -97,3 +97,15 @@ def test_eval_policy_on_random_resets_for_validation(tmp_path):
     assert sorted(map(int, seeds)) == [10**8 + 3000, 10**8 + 3001] and all(seeds.values())
     both = vvlaps("eval-policy", "--policy", "expert", "--init-states", "0", "--random-resets", "1")
     assert both.returncode == 2 and "not allowed with" in both.stderr
+
+
+def test_the_revision_is_read_when_the_command_starts(capsys):
+    """A result records the commit the run started from: the CLI reads it before the work, not at the first
+    record (with an editable install, a commit landing mid-run was recorded for code that never ran)."""
+    from vvlaps.cli import main
+    from vvlaps.provenance import git_revision
+
+    git_revision.cache_clear()
+    assert main(["tasks", "--suite", "libero_object"]) == 0  # a command that records nothing
+    assert git_revision.cache_info().currsize == 1
+    capsys.readouterr()

@@ -27,6 +27,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # The revision the results record is the one this run started from: read at the first record instead (often
+    # the end of a long run), it named a later commit than the code that ran (an experts table written at 170939b
+    # had run 6c874d0's skills).
+    from vvlaps.provenance import git_revision
+
+    git_revision()
     try:
         return args.func(args)
     except VvlapsError as exc:
