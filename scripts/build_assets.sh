@@ -39,10 +39,4 @@ mv "$ck/value_head" "$ck/value_head_paper"
 vvlaps refine-value --policy "$ck" --head "$ck/value_head_paper" --data "$OUT/libero_object_weak.value.h5" \
   --out "$OUT/refine_weak" --rounds 2 --episodes-per-task 6 --budget 60 --heldout "$OUT/libero_object_weak.heldout.h5"
 cp -r "$OUT/refine_weak/round_2/value_head" "$ck/value_head"
-# The paper-matched libero_object bundle (reactive success near the paper's Octo, 37 %): the weak bundle's data (the
-# same 10-per-task file: the first demo of each task), its training length chosen on random-reset validation in
-# 100-step pieces of a 1500-step schedule (scripts/suite_bundle.sh; MODEL_CARD.md).
-ln -sf "$(realpath "$OUT/object_fast_10.hdf5")" "$OUT/libero_object_fast_10.hdf5"
-NAME=libero_object_paper PER_TASK=10 MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 VALUE_EPISODES=6 OUT="$OUT" \
-  bash scripts/suite_bundle.sh libero_object 37
 echo "bundles in $OUT/compact_*; copy them to src/vvlaps/assets/ to ship them"
