@@ -50,7 +50,7 @@ def resolve_compact(rest: str) -> Path:
 
 # The per-suite bundles of the paper's main table that `scripts/suite_bundle.sh` builds (TARGET: the reactive
 # success of the paper's Octo on that suite, its Table 1), for the one-line error when one is not installed yet.
-# (libero_object's: 10 resets per task and validation, as 5 chose a 23 % checkpoint at 36 %: results/bundles/.)
+# (libero_object's validates on 10 resets per task: 5 chose a checkpoint at 36 % that evaluated at 23 %.)
 BUILDABLE_BUNDLES = {
     "libero_object_paper": (
         "NAME=libero_object_paper PER_TASK=10 MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 VAL=10 "
