@@ -63,8 +63,8 @@ json.dump({"target_percent": target, "validation_percent": dict(sorted(rates.ite
           open(out, "w"), indent=1)
 print(f"chosen: {best} steps ({rates[best]:.0f} % on validation, target {target:.0f} %)")
 EOF
-steps=$(python -c "import json,sys; print(json.load(open(sys.argv[1]))['chosen_steps'])" "$choice")
-miss=$(python -c "import json,sys; d=json.load(open(sys.argv[1])); print(int(abs(d['validation_percent'][str(d['chosen_steps'])] - d['target_percent']) > 10))" "$choice")
+read -r steps miss < <(python -c "import json,sys; d=json.load(open(sys.argv[1])); s=d['chosen_steps']
+print(s, int(abs(d['validation_percent'][str(s)] - d['target_percent']) > 10))" "$choice")
 if ((miss)); then
   echo "[$name] no validated step count within 10 points of $TARGET % (see $choice): more demonstrations (PER_TASK) or steps (MAX_STEPS), under another TAG" >&2
   exit 3

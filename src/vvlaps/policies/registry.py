@@ -40,7 +40,7 @@ def resolve_compact(rest: str) -> Path:
     named = shipped_checkpoint().parent / f"compact_{rest}"
     if not Path(rest).exists() and (named / "config.json").is_file():
         return named
-    if not Path(rest).exists() and "/" not in rest and rest in BUILDABLE_BUNDLES:
+    if not Path(rest).exists() and rest in BUILDABLE_BUNDLES:
         raise ConfigError(
             f"no compact_{rest} bundle is installed (shipped: {', '.join(shipped_bundles())})",
             f"build it with `{BUILDABLE_BUNDLES[rest]}` and copy it to {named}, or pass compact:DIR",

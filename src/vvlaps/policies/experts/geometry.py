@@ -7,17 +7,21 @@ import numpy as np
 from vvlaps.sim.types import Scene
 
 
-def site_half_extents(scene: Scene, site: str) -> np.ndarray:
-    """World half-extents of a BDDL region box as LIBERO's `in_box` computes them (``|R @ size|``)."""
-    w, x, y, z = scene.sites[site].quat
-    rot = np.array(
+def quat_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a MuJoCo (w, x, y, z) quaternion."""
+    w, x, y, z = q
+    return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
-    return np.abs(rot @ scene.site_sizes[site])
+
+
+def site_half_extents(scene: Scene, site: str) -> np.ndarray:
+    """World half-extents of a BDDL region box as LIBERO's `in_box` computes them (``|R @ size|``)."""
+    return np.abs(quat_mat(scene.sites[site].quat) @ scene.site_sizes[site])
 
 
 def wrist_margin(yaw: float, azimuth: float) -> float:
@@ -112,4 +116,4 @@ def slide_out(scene: Scene, obj: str) -> np.ndarray | None:
     return None
 
 
-__all__ = ["azimuth", "eef_yaw", "obstacle_top", "site_half_extents", "slide_out", "wrist_margin"]
+__all__ = ["azimuth", "eef_yaw", "obstacle_top", "quat_mat", "site_half_extents", "slide_out", "wrist_margin"]

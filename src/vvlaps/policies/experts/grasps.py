@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vvlaps.policies.experts.geometry import quat_mat
 from vvlaps.policies.experts.motion import TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
 
@@ -19,18 +20,6 @@ Orient = Callable[[np.ndarray, float], np.ndarray]  # (grip position, yaw) -> gr
 Room = Callable[[np.ndarray, float], float]  # (grip position, yaw) -> clearance of the hand at the place
 
 MAX_OPENING = 0.074  # widest object the pads can close across, with a little play
-
-
-def quat_mat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a MuJoCo (w, x, y, z) quaternion."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def wrap_yaw(yaw: float) -> float:

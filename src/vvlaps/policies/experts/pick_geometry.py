@@ -11,7 +11,16 @@ from typing import Protocol
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
-from vvlaps.policies.experts.geometry import azimuth, eef_yaw, obstacle_top, site_half_extents, slide_out, wrist_margin
+from vvlaps.policies.experts.geometry import (
+    azimuth,
+    eef_yaw,
+    obstacle_top,
+    quat_mat,
+    site_half_extents,
+    slide_out,
+    wrist_margin,
+)
+from vvlaps.policies.experts.grasps import closing_yaw, gripper_clearance, wrap_yaw
 from vvlaps.policies.experts.motion import TOP_DOWN, reach_tilt, xy_dist, yawed
 from vvlaps.sim.types import Scene
 
@@ -99,14 +108,12 @@ class PickGeometry(Phased):
         """The point of the object that is brought over the target: its body origin (what In/On test), or its box
         centre; an object turned into a slot (`align_turn`) goes by the centre of its own box, which fits the slot
         (the book's origin sits 1.2 cm off its middle: placed by it, the book met the slot's end wall)."""
-        if self.params.place_ref == "origin" and not self.aligned:
-            return scene.objects[self.obj].pos[:2]
         if self.aligned:
-            from vvlaps.policies.experts.grasps import quat_mat
-
             lo, hi = scene.local_aabbs[self.obj]
             pose = scene.objects[self.obj]
             return (pose.pos + quat_mat(pose.quat) @ ((lo + hi) / 2.0))[:2]
+        if self.params.place_ref == "origin":
+            return scene.objects[self.obj].pos[:2]
         return self._object_box(scene)[0][:2]
 
     def _target_point(self, scene: Scene) -> tuple[np.ndarray, float]:
@@ -190,8 +197,6 @@ class PickGeometry(Phased):
         above the drawer's floor for good). 0 without `closing_along`."""
         if self.closing_along is None:
             return 0.0
-        from vvlaps.policies.experts.grasps import closing_yaw, wrap_yaw
-
         return wrap_yaw(closing_yaw(self.closing_along(scene)) - self.yaw)
 
     def align_turn(self, scene: Scene) -> float | None:
@@ -201,9 +206,6 @@ class PickGeometry(Phased):
         None for round or squat objects, other relations, or with `params.align` off."""
         if not self.params.align or self.relation != "in" or self.target not in scene.sites:
             return None
-        from vvlaps.policies.experts.geometry import site_half_extents
-        from vvlaps.policies.experts.grasps import quat_mat, wrap_yaw
-
         lo, hi = scene.local_aabbs[self.obj]
         size = (hi - lo)[:2]
         long_axis = int(np.argmax(size))
@@ -222,8 +224,6 @@ class PickGeometry(Phased):
 
     def _place_clearance(self, scene: Scene, grasp_point: np.ndarray, yaw: float) -> float:
         """How much room the open hand would have when releasing, if it held the object at ``grasp_point``."""
-        from vvlaps.policies.experts.grasps import gripper_clearance
-
         goal_xy, goal_bottom = self._target_point(scene)
         lo, _ = scene.aabbs[self.obj]
         ref = np.append(self._ref_xy(scene), lo[2])

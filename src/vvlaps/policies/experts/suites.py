@@ -9,6 +9,7 @@ import numpy as np
 from vvlaps.policies.experts.articulated import OpenDrawer, PushDrawer, drawer_drop_point
 from vvlaps.policies.experts.basic import Settle
 from vvlaps.policies.experts.door import CloseDoor
+from vvlaps.policies.experts.geometry import site_half_extents
 from vvlaps.policies.experts.grasps import BoxGrasp, MugGrasp, RimGrasp
 from vvlaps.policies.experts.knob import TurnKnob
 from vvlaps.policies.experts.motion import TILT
@@ -67,7 +68,6 @@ def is_under(region: str) -> bool:
 def nearest_in(region: str, obj: str, margin: float = 0.025) -> Callable[[Scene], tuple[np.ndarray, float]]:
     """The place target (xy, bottom z) nearest the object's origin inside ``region``'s box, ``margin`` in from its
     sides: the least way to slide (the box's centre would put a pan's far rim against the shelf's back)."""
-    from vvlaps.policies.experts.geometry import site_half_extents
 
     def target(scene: Scene) -> tuple[np.ndarray, float]:
         c, half = scene.sites[region].pos, site_half_extents(scene, region)
