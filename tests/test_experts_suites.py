@@ -34,6 +34,9 @@ CASES = [
     # leaves the wrist room (failed before: the hand met the cabinet's top, then joint 7's limit).
     ("libero_90", 3, 0),
     ("libero_90", 42, 0),  # the pan dragged by its handle under the shelf's board (failed before)
+    # The mug stood in front of the microwave, then held level by its handle and slid in through the side opening
+    # (0/50 before: from above, the hand met the microwave's top), and the door shut.
+    ("libero_10", 9, 0),
 ]
 
 

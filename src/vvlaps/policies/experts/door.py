@@ -51,8 +51,13 @@ class CloseDoor(Phased):
     joint: str = ""
     goal_q: float = -0.002
     direction: float = 1.0  # sign of dq when closing
-    reach: float = 0.75  # fraction of the door's width from the hinge
+    # fraction of the door's width from the hinge: with the hand's long side (±10.5 cm) along the panel, at 0.75 it
+    # came down on the door's handle, which stands 4-5 cm off the panel 0.92 of the way out (the microwave, seen)
+    reach: float = 0.45
     height: float = 0.5  # fraction of the door's height from its bottom
+    # the hand's centre this far off the panel's mid-plane: the hand is 6 cm thick and the panel 2.4 cm, so at the
+    # 3 cm it stood off before, it came down on the panel's top edge (seen)
+    offset: float = 0.045
     max_phase_chunks: int = 30
 
     def _push_point(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, float]:
@@ -68,7 +73,7 @@ class CloseDoor(Phased):
         sense = self.direction * np.sign(axis[2])  # +1: the door turns counter-clockwise seen from above
         tangent = sense * np.array([-radial[1], radial[0]])
         z = float(panel[0, 2] + self.height * (panel[1, 2] - panel[0, 2]))
-        point = anchor[:2] + radial * self.reach * width - tangent * 0.03
+        point = anchor[:2] + radial * self.reach * width - tangent * self.offset
         return np.array([point[0], point[1], z]), tangent, float(np.arctan2(tangent[1], tangent[0]))
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:

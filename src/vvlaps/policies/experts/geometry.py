@@ -24,6 +24,20 @@ def site_half_extents(scene: Scene, site: str) -> np.ndarray:
     return np.abs(quat_mat(scene.sites[site].quat) @ scene.site_sizes[site])
 
 
+def points_clearance(scene: Scene, pts: np.ndarray, exclude: set[str]) -> float:
+    """Smallest distance (capped at 1 m) from any of the world points ``pts`` [n, 3] to any colliding geom of
+    anything not in ``exclude`` (0 for a point inside one), by per-geom oriented boxes."""
+    best = 1.0
+    for name, boxes in scene.geom_boxes.items():
+        if name in exclude or not len(boxes):
+            continue
+        d = pts[:, None, :] - boxes.center[None]  # every point against every box: [points, boxes, 3]
+        local = np.einsum("mji,pmj->pmi", boxes.rot, d)
+        out = np.linalg.norm(np.maximum(np.abs(local) - boxes.half[None], 0.0), axis=2)
+        best = min(best, float(out.min()))
+    return best
+
+
 def wrist_margin(yaw: float, azimuth: float) -> float:
     """Room (rad) left to the Panda's last joint (limits ±2.9) for a top-down hand at ``yaw`` (unwrapped) whose
     position lies at ``azimuth`` around the robot's base: q7 ≈ 0.8 - (yaw - azimuth), measured within 0.05."""

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vvlaps.policies.experts.geometry import quat_mat
+from vvlaps.policies.experts.geometry import points_clearance, quat_mat
 from vvlaps.policies.experts.motion import TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
 
@@ -69,15 +69,7 @@ def gripper_clearance(
     g = CLOSED_POINTS if closed else HALF_POINTS if half else GRIPPER_POINTS
     pts = g[:, :1] * mat[:, 0] + g[:, 1:2] * mat[:, 1] - g[:, 2:3] * mat[:, 2]
     pts = np.concatenate([pts + np.asarray(pos) + [0.0, 0.0, dz] for dz in np.linspace(0.0, rise, steps)])
-    best = 1.0
-    for name, boxes in scene.geom_boxes.items():
-        if name in exclude or not len(boxes):
-            continue
-        d = pts[:, None, :] - boxes.center[None]  # every point against every box: [points, boxes, 3]
-        local = np.einsum("mji,pmj->pmi", boxes.rot, d)
-        out = np.linalg.norm(np.maximum(np.abs(local) - boxes.half[None], 0.0), axis=2)
-        best = min(best, float(out.min()))
-    return best
+    return points_clearance(scene, pts, exclude)
 
 
 def top_down(pos: np.ndarray, yaw: float) -> np.ndarray:

@@ -11,6 +11,8 @@ from vvlaps.policies.experts.basic import Settle
 from vvlaps.policies.experts.door import CloseDoor
 from vvlaps.policies.experts.geometry import site_half_extents
 from vvlaps.policies.experts.grasps import BoxGrasp, MugGrasp, RimGrasp
+from vvlaps.policies.experts.handle_geometry import StagingPoint
+from vvlaps.policies.experts.handle_insert import SlideIn
 from vvlaps.policies.experts.knob import TurnKnob
 from vvlaps.policies.experts.motion import TILT
 from vvlaps.policies.experts.pick_place import PickPlace, PickPlaceParams
@@ -161,6 +163,11 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
         if not (is_bowl(obj) or "mug" in obj):  # a rim grasp is radial: any side of a round object will do
             place.closing_along = front_edge
         return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True), place]
+    if kind == "in" and "microwave" in pred[2] and "mug" in pred[1]:  # in through the side, by the handle
+        obj, region, fixture = pred[1], pred[2], fixture_of(pred[2])
+        door = door_joint(fixture)
+        stage = pick_place(obj, region, target_fn=StagingPoint(obj, fixture, door, region))
+        return [stage, SlideIn(obj=obj, region=region, door=door, fixture=fixture)]
     if is_pushed(pred):
         return [Push(obj=pred[1], target=pred[2], max_retries=6)]
     if kind == "in" and is_under(pred[2]):  # dragged in along the table (libero_90 task 42: 0/8 -> 14/16)
