@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import ClassVar
 
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
+from vvlaps.policies.experts.geometry import azimuth, wrist_margin
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
 
@@ -59,6 +60,8 @@ class CloseDoor(Phased):
     # 3 cm it stood off before, it came down on the panel's top edge (seen)
     offset: float = 0.045
     max_phase_chunks: int = 30
+    unless: float | None = None  # nothing to do if, at the first chunk, the joint is already past this angle
+    turn: float | None = field(default=None, init=False)  # the half turn (or none) of this attempt's hand
 
     def _push_point(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, float]:
         anchor = scene.joint_anchors[self.joint]
@@ -74,7 +77,15 @@ class CloseDoor(Phased):
         tangent = sense * np.array([-radial[1], radial[0]])
         z = float(panel[0, 2] + self.height * (panel[1, 2] - panel[0, 2]))
         point = anchor[:2] + radial * self.reach * width - tangent * self.offset
-        return np.array([point[0], point[1], z]), tangent, float(np.arctan2(tangent[1], tangent[0]))
+        yaw = float(np.arctan2(tangent[1], tangent[0]))
+        # The fingers are symmetric: a half turn when joint 7 would end near its limit (pushing the microwave's door
+        # open, the unturned hand reached it and swung the door shut on its way off). Chosen once per attempt:
+        # flipping while the door swung tangled the arm in its joint limits.
+        if self.turn is None:
+            az = azimuth(scene, point)
+            room = {t: wrist_margin(yaw + t, az) for t in (0.0, -np.pi, np.pi)}
+            self.turn = 0.0 if room[0.0] >= 0.35 else max(room, key=room.get)
+        return np.array([point[0], point[1], z]), tangent, yaw + self.turn
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
@@ -82,6 +93,10 @@ class CloseDoor(Phased):
         point, tangent, yaw = self._push_point(scene)
         mat = yawed(TOP_DOWN, yaw)  # the fingers' broad side faces the push
         shut = (q - self.goal_q) * self.direction >= 0
+        first = self.phase == DoorPhase.REACH and self.chunks_in_phase == 1 and not self.retries
+        if first and self.unless is not None and (q - self.unless) * self.direction >= 0:
+            self.go(DoorPhase.DONE)
+            return None
         if shut and self.phase not in (DoorPhase.HOLD, DoorPhase.RETREAT, DoorPhase.DONE):
             self.go(DoorPhase.HOLD)
         # Slow down over the last ~0.3 rad: a door swung shut at full speed hits its stop and bounces back open
@@ -120,6 +135,10 @@ class CloseDoor(Phased):
             self.go(DoorPhase.DONE) if now.shut else self.retry()
             return None
         return self.move(now.scene, back, CLOSE, now.mat, fine=False)
+
+    def retry(self) -> None:
+        super().retry()
+        self.turn = None
 
     def idle(self, now: DoorNow) -> np.ndarray:
         return self.move(now.scene, now.scene.eef_pos, CLOSE, now.mat, fine=False)

@@ -166,8 +166,11 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
     if kind == "in" and "microwave" in pred[2] and "mug" in pred[1]:  # in through the side, by the handle
         obj, region, fixture = pred[1], pred[2], fixture_of(pred[2])
         door = door_joint(fixture)
+        # Open less than 80°, the door's free edge stands beside the way in with no room for the hand: 8 of the 8
+        # failures in 50 resets (76-79°). Then it is pushed open to 95° first, from the inside of the panel.
+        widen = CloseDoor(joint=door, goal_q=-1.65, direction=-1.0, unless=-1.4)
         stage = pick_place(obj, region, target_fn=StagingPoint(obj, fixture, door, region))
-        return [stage, SlideIn(obj=obj, region=region, door=door, fixture=fixture)]
+        return [widen, stage, SlideIn(obj=obj, region=region, door=door, fixture=fixture)]
     if is_pushed(pred):
         return [Push(obj=pred[1], target=pred[2], max_retries=6)]
     if kind == "in" and is_under(pred[2]):  # dragged in along the table (libero_90 task 42: 0/8 -> 14/16)
