@@ -153,3 +153,23 @@ def test_a_drawer_is_shut_first_unless_something_goes_into_it():
     assert kinds("libero_90", 3) == ["in", "close"]  # the butter goes into the drawer
     assert kinds("libero_10", 3) == ["in", "close"]
     assert kinds("libero_10", 9) == ["in", "close"]  # the microwave's door, likewise
+
+
+def test_level_hand_frames():
+    """The level hand (`SlideIn`) points its fingers along the way in and closes across it; its top-down twin
+    shares the closing axis, so turning between them sweeps the long side nowhere; a rotation step composes back."""
+    from vvlaps.policies.experts.handle_geometry import axis_rotation_of, down_mat, level_mat
+    from vvlaps.policies.experts.motion import rotation_error
+
+    inward = np.array([0.6, 0.8, 0.0])
+    for flip in (False, True):
+        mat = level_mat(inward, flip)
+        np.testing.assert_allclose(mat.T @ mat, np.eye(3), atol=1e-12)
+        assert np.isclose(np.linalg.det(mat), 1.0), "a rotation, not a reflection"
+        np.testing.assert_allclose(mat[:, 2], inward)  # out of the fingertips: into the box
+        assert abs(mat[2, 0]) < 1e-12 and abs(mat[:, 0] @ inward) < 1e-12  # closes level, across the way in
+        down = down_mat(mat)
+        np.testing.assert_allclose(down[:, 0], mat[:, 0])
+        np.testing.assert_allclose(down[:, 2], [0.0, 0.0, -1.0])
+        np.testing.assert_allclose(axis_rotation_of(rotation_error(down, mat)) @ down, mat, atol=1e-9)
+    assert np.allclose(level_mat(inward, True)[:, 0], -level_mat(inward, False)[:, 0])
