@@ -56,10 +56,12 @@ BUILDABLE_BUNDLES = {
         "NAME=libero_object_paper PER_TASK=10 MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 VAL=10 "
         "scripts/suite_bundle.sh libero_object 37"
     ),
-    "libero_spatial": "scripts/suite_bundle.sh libero_spatial 81",
+    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows)
+    "libero_spatial": "TAG=libero_spatial_d50 VALUE_EPISODES=11 scripts/suite_bundle.sh libero_spatial 81",
     "libero_goal": "scripts/suite_bundle.sh libero_goal 88",
     "libero_10": "scripts/suite_bundle.sh libero_10 38",
-    "libero_90": "scripts/suite_bundle.sh libero_90 57",
+    # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample)
+    "libero_90": "TASKS=1,3,6,15,22,26,42,52,68,73 scripts/suite_bundle.sh libero_90 57",
 }
 
 
