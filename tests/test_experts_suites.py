@@ -158,8 +158,8 @@ def test_a_drawer_is_shut_first_unless_something_goes_into_it():
 def test_level_hand_frames():
     """The level hand (`SlideIn`) points its fingers along the way in and closes across it; its top-down twin
     shares the closing axis, so turning between them sweeps the long side nowhere; a rotation step composes back."""
-    from vvlaps.policies.experts.handle_geometry import axis_rotation_of, down_mat, level_mat
-    from vvlaps.policies.experts.motion import rotation_error
+    from vvlaps.policies.experts.handle_geometry import down_mat, level_mat
+    from vvlaps.policies.experts.motion import axis_rotation_of, rotation_error
 
     inward = np.array([0.6, 0.8, 0.0])
     for flip in (False, True):

@@ -50,6 +50,10 @@ class Boxes:
     def __len__(self) -> int:
         return len(self.center)
 
+    def world_half(self) -> np.ndarray:
+        """float64[n, 3]: half-extents of each box's world-axis-aligned bounding box."""
+        return np.einsum("nij,nj->ni", np.abs(self.rot), self.half)
+
 
 @dataclass(frozen=True)
 class Scene:

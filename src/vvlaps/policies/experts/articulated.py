@@ -367,7 +367,7 @@ def drawer_drop_point(
     edge = float(center[:2] @ out[:2]) - half[:2] @ np.abs(out[:2])  # back of the region if nothing covers it
     for name, boxes in scene.geom_boxes.items():
         if name in scene.objects and name != obj and len(boxes):
-            ext = np.einsum("nij,nj->ni", np.abs(boxes.rot), boxes.half)
+            ext = boxes.world_half()
             over = (boxes.center[:, 2] - ext[:, 2] > top - 0.006) & (boxes.center[:, 2] - ext[:, 2] < top + 0.05)
             inside = np.all(np.abs(boxes.center[:, :2] - center[:2]) < ext[:, :2] + half[:2], axis=1)
             for c, e in zip(boxes.center[over & inside], ext[over & inside], strict=True):

@@ -9,7 +9,7 @@ from typing import ClassVar
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
-from vvlaps.policies.experts.geometry import azimuth, wrist_margin
+from vvlaps.policies.experts.geometry import azimuth, door_panel, wrist_margin
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
 
@@ -66,9 +66,7 @@ class CloseDoor(Phased):
     def _push_point(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, float]:
         anchor = scene.joint_anchors[self.joint]
         axis = scene.joint_axes[self.joint]
-        parts = scene.joint_parts[self.joint]
-        sizes = np.prod(parts[:, 1] - parts[:, 0] + 1e-4, axis=1)
-        panel = parts[int(np.argmax(sizes))]
+        panel = door_panel(scene, self.joint)
         center = panel.mean(axis=0)
         radial = center[:2] - anchor[:2]
         width = 2.0 * float(np.linalg.norm(radial))

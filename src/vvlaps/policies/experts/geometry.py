@@ -24,6 +24,22 @@ def site_half_extents(scene: Scene, site: str) -> np.ndarray:
     return np.abs(quat_mat(scene.sites[site].quat) @ scene.site_sizes[site])
 
 
+def local_boxes(scene: Scene, obj: str) -> tuple[np.ndarray, np.ndarray]:
+    """(centres, half extents) of ``obj``'s collision boxes in its own frame, each box's extents along that frame's
+    axes (a box turned inside the object counts by its bounding extents)."""
+    mat = quat_mat(scene.objects[obj].quat)
+    boxes = scene.geom_boxes[obj]
+    centers = (boxes.center - scene.objects[obj].pos) @ mat
+    halves = np.einsum("nij,nj->ni", np.abs(np.einsum("ji,njk->nik", mat, boxes.rot)), boxes.half)
+    return centers, halves
+
+
+def door_panel(scene: Scene, joint: str) -> np.ndarray:
+    """World AABB, [2, 3], of a hinged door's panel: the largest of the parts its joint moves."""
+    parts = scene.joint_parts[joint]
+    return parts[int(np.argmax(np.prod(parts[:, 1] - parts[:, 0] + 1e-4, axis=1)))]
+
+
 def points_clearance(scene: Scene, pts: np.ndarray, exclude: set[str]) -> float:
     """Smallest distance (capped at 1 m) from any of the world points ``pts`` [n, 3] to any colliding geom of
     anything not in ``exclude`` (0 for a point inside one), by per-geom oriented boxes."""
@@ -88,7 +104,7 @@ def slide_out(scene: Scene, obj: str) -> np.ndarray | None:
         for name, boxes in scene.geom_boxes.items():
             if name == obj or not len(boxes):
                 continue
-            ext = np.einsum("nij,nj->ni", np.abs(boxes.rot), boxes.half)
+            ext = boxes.world_half()
             above = boxes.center[:, 2] - ext[:, 2] > hi[2] + 0.002
             gap = np.maximum(np.abs(boxes.center[:, :2] - center) - ext[:, :2], 0.0)
             found += list(boxes.center[above & (np.linalg.norm(gap, axis=1) < radius + 0.01), :2])
@@ -130,4 +146,15 @@ def slide_out(scene: Scene, obj: str) -> np.ndarray | None:
     return None
 
 
-__all__ = ["azimuth", "eef_yaw", "obstacle_top", "quat_mat", "site_half_extents", "slide_out", "wrist_margin"]
+__all__ = [
+    "azimuth",
+    "door_panel",
+    "eef_yaw",
+    "local_boxes",
+    "obstacle_top",
+    "points_clearance",
+    "quat_mat",
+    "site_half_extents",
+    "slide_out",
+    "wrist_margin",
+]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vvlaps.policies.experts.geometry import points_clearance, quat_mat
+from vvlaps.policies.experts.geometry import local_boxes, points_clearance, quat_mat
 from vvlaps.policies.experts.motion import TOP_DOWN, yawed
 from vvlaps.sim.types import Scene
 
@@ -203,6 +203,27 @@ class RimGrasp:
         return obj in scene.contacts and gap > self.min_gap
 
 
+def mug_body(scene: Scene, obj: str) -> tuple[np.ndarray, float, float]:
+    """(local xy of the body's axis, its outer radius, the local angle the handle points at) of mug ``obj``: the
+    body's diameter is the box's narrow horizontal side, and the handle is at the end of the long side whose
+    outermost geoms are narrow across (a handle bar) rather than wide (a wall)."""
+    lo, hi = scene.local_aabbs[obj]
+    size = hi - lo
+    long_axis = 0 if size[0] >= size[1] else 1
+    radius = 0.5 * float(size[1 - long_axis])
+    local_c, local_h = local_boxes(scene, obj)
+    widths = []
+    for end, sign in ((lo[long_axis], -1.0), (hi[long_axis], 1.0)):
+        near = np.abs(local_c[:, long_axis] + sign * local_h[:, long_axis] - end) < 0.006
+        widths.append(float(np.max(local_h[near, 1 - long_axis])) if np.any(near) else 0.0)
+    handle_sign = -1.0 if widths[0] < widths[1] else 1.0  # the narrow end holds the handle
+    center = (lo[:2] + hi[:2]) / 2.0
+    body_end = hi[long_axis] if handle_sign < 0 else lo[long_axis]
+    center[long_axis] = body_end + handle_sign * radius
+    handle_angle = float(np.arctan2(*(np.eye(2)[long_axis] * handle_sign)[::-1]))
+    return center, radius, handle_angle
+
+
 @dataclass
 class MugGrasp(RimGrasp):
     """`RimGrasp` on a mug: the body is a circle at one end of the object's box (the handle sticks out of the
@@ -216,28 +237,8 @@ class MugGrasp(RimGrasp):
     depth: float = 0.015
     body: tuple[float, float, float] | None = None  # local (x, y) of the body axis, and its outer radius
 
-    def _body(self, scene: Scene, obj: str) -> tuple[np.ndarray, float, float]:
-        lo, hi = scene.local_aabbs[obj]
-        size = hi - lo
-        long_axis = 0 if size[0] >= size[1] else 1
-        radius = 0.5 * float(size[1 - long_axis])
-        boxes = scene.geom_boxes[obj]
-        mat = quat_mat(scene.objects[obj].quat)
-        local_c = (boxes.center - scene.objects[obj].pos) @ mat
-        local_h = np.einsum("nij,nj->ni", np.abs(np.einsum("ji,njk->nik", mat, boxes.rot)), boxes.half)
-        widths = []
-        for end, sign in ((lo[long_axis], -1.0), (hi[long_axis], 1.0)):
-            near = np.abs(local_c[:, long_axis] + sign * local_h[:, long_axis] - end) < 0.006
-            widths.append(float(np.max(local_h[near, 1 - long_axis])) if np.any(near) else 0.0)
-        handle_sign = -1.0 if widths[0] < widths[1] else 1.0  # the narrow end holds the handle
-        center = (lo[:2] + hi[:2]) / 2.0
-        body_end = hi[long_axis] if handle_sign < 0 else lo[long_axis]
-        center[long_axis] = body_end + handle_sign * radius
-        handle_angle = float(np.arctan2(*(np.eye(2)[long_axis] * handle_sign)[::-1]))
-        return center, radius, handle_angle
-
     def choose(self, scene: Scene, obj: str, orient: Orient = top_down, place: Room | None = None) -> None:
-        center, radius, handle = self._body(scene, obj)
+        center, radius, handle = mug_body(scene, obj)
         self.body = (float(center[0]), float(center[1]), radius)
         self.radius = radius - self.inset
         self.avoid = (handle,)
@@ -245,7 +246,7 @@ class MugGrasp(RimGrasp):
 
     def _rim(self, scene: Scene, obj: str, angle: float) -> tuple[np.ndarray, np.ndarray]:
         if self.body is None:
-            center, radius, _ = self._body(scene, obj)
+            center, radius, _ = mug_body(scene, obj)
             self.body = (float(center[0]), float(center[1]), radius)
         mat = quat_mat(scene.objects[obj].quat)
         _, hi = scene.local_aabbs[obj]
@@ -262,6 +263,7 @@ __all__ = [
     "RimGrasp",
     "closing_yaw",
     "gripper_clearance",
+    "mug_body",
     "quat_mat",
     "wrap_yaw",
 ]

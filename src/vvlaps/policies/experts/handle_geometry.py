@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vvlaps.policies.experts.geometry import points_clearance, quat_mat, site_half_extents
-from vvlaps.policies.experts.grasps import GRIPPER_POINTS, MugGrasp
+from vvlaps.policies.experts.geometry import door_panel, local_boxes, points_clearance, quat_mat, site_half_extents
+from vvlaps.policies.experts.grasps import GRIPPER_POINTS, mug_body
 from vvlaps.policies.experts.motion import axis_rotation
 from vvlaps.sim.types import Scene
 
@@ -24,16 +24,14 @@ class Handle:
 
 
 def mug_handle(scene: Scene, obj: str, inset: float = 0.014) -> Handle:
-    """The handle of mug ``obj`` (`MugGrasp._body` finds its side). The grip site goes ``inset`` in from the tip:
+    """The handle of mug ``obj`` (`mug_body` finds its side). The grip site goes ``inset`` in from the tip:
     the outer bar is 0.8 cm thick and the fingertips reach 1.3 cm past the grip site, 1.6 cm short of the body's
     wall (LIBERO's white_yellow_mug, measured); at half height of the geoms that make the tip."""
-    _, _, angle = MugGrasp()._body(scene, obj)
+    _, _, angle = mug_body(scene, obj)
     local_out = np.array([np.cos(angle), np.sin(angle), 0.0])
     pose = scene.objects[obj]
     mat = quat_mat(pose.quat)
-    boxes = scene.geom_boxes[obj]
-    local_c = (boxes.center - pose.pos) @ mat
-    local_h = np.einsum("nij,nj->ni", np.abs(np.einsum("ji,njk->nik", mat, boxes.rot)), boxes.half)
+    local_c, local_h = local_boxes(scene, obj)
     reach = local_c @ local_out + local_h @ np.abs(local_out)
     tip = float(reach.max())
     bar = reach > tip - 0.006
@@ -59,9 +57,7 @@ def door_normal(scene: Scene, door: str, fixture: str, region: str) -> np.ndarra
     the door's panel swung shut, toward the region. The panel is the joint's largest part; shut, it lies where the
     joint angle turns it back to 0 (its box centre off the hinge's line tilts that normal by ~0.1 rad)."""
     anchor, axis = scene.joint_anchors[door], scene.joint_axes[door]
-    parts = scene.joint_parts[door]
-    panel = parts[int(np.argmax(np.prod(parts[:, 1] - parts[:, 0] + 1e-4, axis=1)))]
-    shut = axis_rotation(axis, -scene.joints[door]) @ (panel.mean(axis=0) - anchor)
+    shut = axis_rotation(axis, -scene.joints[door]) @ (door_panel(scene, door).mean(axis=0) - anchor)
     normal = np.array([-shut[1], shut[0], 0.0])
     if float(normal @ (scene.sites[region].pos - anchor - shut)) < 0:
         normal = -normal
@@ -69,12 +65,6 @@ def door_normal(scene: Scene, door: str, fixture: str, region: str) -> np.ndarra
     axes = [sign * frame[:, k] * [1.0, 1.0, 0.0] for k in (0, 1) for sign in (1.0, -1.0)]
     best = max(axes, key=lambda a: float(a @ normal) / (np.linalg.norm(a) + 1e-9))
     return best / np.linalg.norm(best)
-
-
-def axis_rotation_of(vec: np.ndarray) -> np.ndarray:
-    """Rotation by the axis-angle vector ``vec``."""
-    angle = float(np.linalg.norm(vec))
-    return np.eye(3) if angle < 1e-9 else axis_rotation(vec / angle, angle)
 
 
 def down_mat(level: np.ndarray) -> np.ndarray:
@@ -104,7 +94,7 @@ def box_opening(scene: Scene, fixture: str, door: str, region: str) -> Opening:
     side = np.array([inward[1], -inward[0], 0.0])
     c, half = scene.sites[region].pos, site_half_extents(scene, region)
     boxes = scene.geom_boxes[fixture]
-    ext = np.einsum("nij,nj->ni", np.abs(boxes.rot), boxes.half)  # world half extents of each box
+    ext = boxes.world_half()
     top = boxes.center[:, 2] + ext[:, 2]
     q = np.repeat(c[None], len(boxes.center), axis=0)
     q[:, 2] = boxes.center[:, 2]
@@ -121,7 +111,7 @@ def box_opening(scene: Scene, fixture: str, door: str, region: str) -> Opening:
 
 def mug_points(scene: Scene, obj: str) -> np.ndarray:
     """A ring of points round the mug's body at its bottom and its top, relative to its origin (world axes)."""
-    center, radius, _ = MugGrasp()._body(scene, obj)
+    center, radius, _ = mug_body(scene, obj)
     mat = quat_mat(scene.objects[obj].quat)
     lo, hi = scene.local_aabbs[obj]
     a = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
@@ -186,7 +176,6 @@ __all__ = [
     "Handle",
     "Opening",
     "StagingPoint",
-    "axis_rotation_of",
     "box_opening",
     "door_normal",
     "down_mat",

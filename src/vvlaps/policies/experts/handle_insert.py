@@ -18,7 +18,6 @@ import numpy as np
 from vvlaps.policies.experts.basic import Phased
 from vvlaps.policies.experts.handle_geometry import (
     Handle,
-    axis_rotation_of,
     box_opening,
     door_normal,
     down_mat,
@@ -28,7 +27,7 @@ from vvlaps.policies.experts.handle_geometry import (
     room,
     roomiest,
 )
-from vvlaps.policies.experts.motion import CLOSE, OPEN, TOP_DOWN, rotation_error
+from vvlaps.policies.experts.motion import CLOSE, OPEN, TOP_DOWN, axis_rotation_of, rotation_error
 from vvlaps.sim.types import Scene
 
 
@@ -84,6 +83,7 @@ class SlideIn(Phased):
     closed_chunks: int = field(default=0, init=False)
     path: list[np.ndarray] = field(default_factory=list, init=False)  # grip-site waypoints, the last one inside
     last_z: float | None = field(default=None, init=False)
+    floor: float = field(default=0.0, init=False)  # z of the box's floor, read when the way in is planned
     withdraw_to: np.ndarray | None = field(default=None, init=False)
     flip: bool | None = field(default=None, init=False)  # which level frame, chosen at the start of an attempt
     held: np.ndarray | None = field(default=None, init=False)  # the hand's frame from the grasp on
@@ -107,6 +107,7 @@ class SlideIn(Phased):
         15 cm short of it, each chosen for room (the open door stands beside the way in)."""
         scene, handle = now.scene, now.handle
         op = box_opening(scene, self.fixture, self.door, self.region)
+        self.floor = op.floor
         origin = scene.objects[self.obj].pos
         depth = op.front + handle.tip + self.margin  # the origin's final place along the way in
         start = now.eef + np.array([0.0, 0.0, op.floor + self.sill - now.bottom])
@@ -204,7 +205,7 @@ class SlideIn(Phased):
         return action
 
     def on_lower(self, now: SlideNow) -> np.ndarray | None:
-        floor = box_opening(now.scene, self.fixture, self.door, self.region).floor
+        floor = self.floor
         stalled = self.last_z is not None and self.last_z - now.eef[2] < 0.002 and self.chunks_in_phase > 2
         self.last_z = float(now.eef[2])
         if now.bottom - floor < 0.004 or stalled:

@@ -27,6 +27,12 @@ def axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
 
 
+def axis_rotation_of(vec: np.ndarray) -> np.ndarray:
+    """Rotation by the axis-angle vector ``vec`` (what `rotation_error` returns)."""
+    angle = float(np.linalg.norm(vec))
+    return np.eye(3) if angle < 1e-9 else axis_rotation(vec / angle, angle)
+
+
 def reach_tilt(
     mat: np.ndarray, base: np.ndarray, target: np.ndarray, near: float, far: float, gain: float, limit: float
 ) -> np.ndarray:
