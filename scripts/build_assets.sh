@@ -40,3 +40,16 @@ vvlaps refine-value --policy "$ck" --head "$ck/value_head_paper" --data "$OUT/li
   --out "$OUT/refine_weak" --rounds 2 --episodes-per-task 6 --budget 60 --heldout "$OUT/libero_object_weak.heldout.h5"
 cp -r "$OUT/refine_weak/round_2/value_head" "$ck/value_head"
 echo "bundles in $OUT/compact_*; copy them to src/vvlaps/assets/ to ship them"
+
+# The paper-matched bundles of the five-suite table (`vvlaps grid --preset paper-cpu`), each with the knobs it
+# was built with (`vvlaps.policies.registry.BUILDABLE_BUNDLES`, one source for them); each takes ~1.5-2.5 h.
+# A build whose validation misses its target stops with exit 3 (`scripts/suite_bundle.sh`): that bundle is then
+# not rebuilt, and the others still are.
+export OUT
+python - <<'PY' | while read -r cmd; do env $cmd || echo "not rebuilt: $cmd (exit $?)" >&2; done
+from vvlaps.policies.registry import BUILDABLE_BUNDLES, shipped_bundles
+for name, cmd in BUILDABLE_BUNDLES.items():
+    if name in shipped_bundles():  # only those that ship: the others have not met their band yet
+        print(cmd)
+PY
+echo "paper-matched bundles in $OUT/compact_*; copy them to src/vvlaps/assets/ to ship them"

@@ -487,3 +487,30 @@ def test_a_paper_bundle_not_built_yet_names_its_build_command(tmp_path, monkeypa
     assert not db.exists()
     proc = cli(capsys, "run", "--policy", "compact:libero_90", "--suite", "libero_90", "--task", "1")
     assert proc.returncode == 2 and "scripts/suite_bundle.sh libero_90 57" in proc.stderr
+
+
+def test_grid_import_checks_every_file_before_it_writes(tmp_path):
+    """A file that is not gzip, one without our header, and one with a broken episode line each stop the import
+    in one line, and a good file listed before the bad one is not half-imported: no store appears."""
+    import gzip
+
+    db = tmp_path / "merged.sqlite"
+    junk = tmp_path / "junk.jsonl.gz"
+    junk.write_bytes(b"not gzip at all")
+    assert_one_line_error(vvlaps("grid-import", "--db", str(db), str(junk)), "is not a `vvlaps grid-export` file")
+    other = tmp_path / "other.jsonl.gz"
+    with gzip.open(other, "wt") as f:
+        f.write('{"rows": []}\n')
+    assert_one_line_error(vvlaps("grid-import", "--db", str(db), str(other)), "no vvlaps-grid-export/1 header")
+    header = {"format": "vvlaps-grid-export/1", "configs": [{"config_hash": "h", "resolved": {"grid": {"name": "g"}}}]}
+    good, bad = tmp_path / "good.jsonl.gz", tmp_path / "bad.jsonl.gz"
+    with gzip.open(good, "wt") as f:
+        f.write(json.dumps(header) + "\n")
+    with gzip.open(bad, "wt") as f:
+        f.write(json.dumps(header) + "\n" + json.dumps({"episode_key": "k", "success": True}) + "\n")
+    proc = vvlaps("grid-import", "--db", str(db), str(good), str(bad))
+    assert_one_line_error(proc, "bad.jsonl.gz line 2: episode without config_hash, settings_hash, condition")
+    assert not db.exists()
+    missing = vvlaps("grid-export", "--db", str(tmp_path / "none.sqlite"), "--out", str(tmp_path / "x.jsonl.gz"))
+    assert_one_line_error(missing, "no file at")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (bad, good, junk, other))

@@ -325,6 +325,37 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     assert row["planned"]["root_spread_mean"] == pytest.approx(np.mean(roots))
     assert "| tiny | mse | rebalance | last |" in (tmp_path / "cmp" / "value_heads.md").read_text()
 
+    # A grid run in pieces is carried as export files and merged back: the same rows, the same table.
+    a, b, merged = tmp_path / "a.jsonl.gz", tmp_path / "b.sqlite", tmp_path / "merged.sqlite"
+    assert main(["grid-export", "--db", str(db), "--out", str(a)]) == 0
+    with ResultStore(b) as half:  # the other half of a grid, as a second machine would hold it
+        half.put_config(cfg["config_hash"], cfg["resolved"])
+        for r in store_rows(db)[6:]:
+            half.add_episode(r)
+    assert main(["grid-export", "--db", str(b), "--out", str(tmp_path / "b.jsonl.gz")]) == 0
+    assert main(["grid-import", "--db", str(merged), str(a), str(tmp_path / "b.jsonl.gz")]) == 0
+    assert "12 episodes added, 6 already there" in capsys.readouterr().out
+    keep = [c for c in rows[0] if c != "written_at"]
+    with ResultStore(merged) as store:
+        again = store.episodes(with_actions=True)
+        assert [c["config_hash"] for c in store.configs()] == [cfg["config_hash"]]
+    assert [{c: r[c] for c in keep} for r in again] == [{c: r[c] for c in keep} for r in rows]
+    assert main(["report", "--db", str(merged), "--out", str(tmp_path / "report2")]) == 0
+    cells = json.loads((tmp_path / "report2" / "summary.json").read_text())["cells"]
+    assert cells == summary["cells"]
+
+
+def store_rows(db: Path) -> list[dict]:
+    """A store's rows as the driver hands them to `ResultStore.add_episode` (JSON columns as text)."""
+    from vvlaps.store import ResultStore
+
+    with ResultStore(db) as store:
+        rows = store.episodes(with_actions=True)
+    for r in rows:
+        for k in ("decision_stats", "packages", "machine"):
+            r[k] = json.dumps(r[k])
+    return rows
+
 
 @pytest.mark.slow
 def test_failed_episodes_are_recorded_retried_and_run_by_the_next_invocation(art, tmp_path, capsys):

@@ -1,4 +1,5 @@
-"""`vvlaps grid` (run / resume an evaluation grid), `grid-status` (its progress, from the store) and `report`."""
+"""`vvlaps grid` (run / resume an evaluation grid), `grid-status` (its progress, from the store), `grid-export` /
+`grid-import` (a store to a portable file and back, to merge grids run in pieces) and `report`."""
 
 from __future__ import annotations
 
@@ -8,7 +9,15 @@ import signal
 import sys
 import time
 
-from vvlaps.cli.args import check_output_file, nonneg_int, output_dir, positive_float, search_option
+from vvlaps.cli.args import (
+    check_output_file,
+    input_file,
+    nonneg_int,
+    output_dir,
+    output_file,
+    positive_float,
+    search_option,
+)
 from vvlaps.cli.fields import add_fields, given
 from vvlaps.grid.config import GridConfig
 
@@ -157,6 +166,22 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_grid_export(args: argparse.Namespace) -> int:
+    from vvlaps.store.transfer import export_store
+
+    n = export_store(args.db, args.out)
+    print(f"exported {n} episodes of {args.db} to {args.out}")
+    return 0
+
+
+def _cmd_grid_import(args: argparse.Namespace) -> int:
+    from vvlaps.store.transfer import import_files
+
+    added, kept = import_files(args.db, args.files)
+    print(f"{args.db}: {added} episodes added, {kept} already there")
+    return 0
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     g = sub.add_parser(
         "grid",
@@ -189,6 +214,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--config-hash", help="a grid config stored in the db (default: that of the latest run)")
     s.add_argument("--errors", type=nonneg_int, default=5, help="show the last N failed episodes")
     s.set_defaults(func=_cmd_grid_status)
+
+    e = sub.add_parser("grid-export", help="a results store as one portable .jsonl.gz (configs and episodes)")
+    e.add_argument("--db", type=input_file, required=True)
+    e.add_argument("--out", type=output_file, required=True, help="the .jsonl.gz to write (its folder must exist)")
+    e.set_defaults(func=_cmd_grid_export)
+
+    m = sub.add_parser(
+        "grid-import",
+        help="merge grid-export files into a results store (created if absent); episodes already there are kept",
+    )
+    m.add_argument("--db", type=output_file, required=True)
+    m.add_argument("files", nargs="+", type=input_file, help="files written by `vvlaps grid-export`")
+    m.set_defaults(func=_cmd_grid_import)
 
     r = sub.add_parser("report", help="the paper's tables and figures from a results store (markdown + HTML)")
     r.add_argument("--db", required=True)
