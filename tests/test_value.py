@@ -79,7 +79,7 @@ def _synthetic(tmp_path, n_episodes=60, d=16, seed=0):
             meta=json.dumps({"readout_dim": d, "policy": "p", "instruction": "i"}),
         )
     out = tmp_path / "syn.h5"
-    merge_rollouts(jobs, parts, out, 0.99, {"suite": "libero_object", "policy": "p", "gamma": 0.99})
+    merge_rollouts(jobs, parts, out, 0.99, {"suite": "libero_object", "policy": "p", "gamma": 0.99, "noise": 0.05})
     return out
 
 
@@ -148,6 +148,10 @@ def test_value_report(tmp_path):
     )
     res = value_report(head, data_path, tmp_path / "report", searches=[record], tsne_points=300)
     assert res["auroc"] > 0.9 and res["value_spread"]["root"]["mean"] == pytest.approx(0.02)
+    # episodes 0-39 are each init state's k = 0 (noise-free), 40-119 k = 1, 2; every third one succeeds
+    e = res["episodes"]
+    assert (e["episodes"], e["successes"], e["noise_free"]["successes"], e["noisy"]["successes"]) == (120, 40, 14, 26)
+    assert e["noisy_share_of_successes"] == pytest.approx(26 / 40)
     for f in (
         "value_report.md",
         "value_report.json",
@@ -157,4 +161,5 @@ def test_value_report(tmp_path):
         "value_spread.png",
     ):
         assert (tmp_path / "report" / f).stat().st_size > 0, f
-    assert "AUROC" in (tmp_path / "report" / "value_report.md").read_text()
+    md = (tmp_path / "report" / "value_report.md").read_text()
+    assert "AUROC" in md and "40 successful: 14 of 40 noise-free, 26 of 80 with σ = 0.05" in md

@@ -5,7 +5,9 @@
   (init states the head never saw: 1, 2, 4, 5, 7, 8);
 - mean prediction and mean target against steps-to-end;
 - the spread (max - min) of values among the root's children vs deeper nodes, from planned-episode records;
-- a t-SNE of readouts coloured by G_t.
+- a t-SNE of readouts coloured by G_t;
+- the training episodes' outcomes, noise-free (episode 0 of each init state) and noisy (the others) apart: the
+  arm noise is what puts failures beside successes, and the issue asks what share of successes it leaves.
 PNG figures and a markdown summary (plus JSON numbers) go to the output folder.
 """
 
@@ -98,6 +100,28 @@ def spread_from_records(paths: list[str | Path]) -> dict[str, Any]:
     return {"root": summary(root), "deeper": summary(deeper), "root_values": root, "deeper_values": deeper}
 
 
+def episode_outcomes(path: str | Path) -> dict[str, Any] | None:
+    """Episodes and successes of a `vvlaps collect` file, noise-free and noisy apart (None for other files)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if "episodes" not in f:
+            return None
+        noise = float(f.attrs.get("noise", 0.0))
+        eps = [(int(g.attrs["k"]), bool(g.attrs["success"])) for g in f["episodes"].values()]
+    noisy = [ok for k, ok in eps if k > 0 and noise > 0]
+    clean = [ok for k, ok in eps if not (k > 0 and noise > 0)]
+    successes = sum(noisy) + sum(clean)
+    return {
+        "noise": noise,
+        "episodes": len(eps),
+        "successes": successes,
+        "noise_free": {"episodes": len(clean), "successes": sum(clean)},
+        "noisy": {"episodes": len(noisy), "successes": sum(noisy)},
+        "noisy_share_of_successes": sum(noisy) / successes if successes else None,
+    }
+
+
 def value_report(
     head: ValueHead,
     data_path: str | Path,
@@ -121,6 +145,7 @@ def value_report(
         "val_mse": float(np.mean((val_pred - prep.val.targets) ** 2)) if len(prep.val) else None,
         "val_mse_constant": float(np.mean((const - prep.val.targets) ** 2)) if len(prep.val) else None,
         "head": head.meta,
+        "episodes": episode_outcomes(data_path),
     }
     if res["val_mse"] is not None and res["val_mse_constant"]:
         res["val_mse_ratio"] = res["val_mse"] / res["val_mse_constant"]
@@ -190,6 +215,18 @@ def _fmt(x: Any) -> str:
     return "n/a" if x is None else f"{x:.3f}" if isinstance(x, float) else str(x)
 
 
+def _episode_lines(e: dict[str, Any] | None) -> list[str]:
+    if not e:
+        return []
+    share = e["noisy_share_of_successes"]
+    return [
+        f"- Training episodes: {e['episodes']}, {e['successes']} successful: {e['noise_free']['successes']} of "
+        f"{e['noise_free']['episodes']} noise-free, {e['noisy']['successes']} of {e['noisy']['episodes']} with "
+        f"σ = {e['noise']:g} arm noise ({'n/a' if share is None else f'{100 * share:.0f} %'} of the successes "
+        "from noisy episodes)."
+    ]
+
+
 def _markdown(res: dict[str, Any]) -> str:
     d = res["dataset"]
     lines = [
@@ -205,6 +242,7 @@ def _markdown(res: dict[str, Any]) -> str:
         f"(ratio {_fmt(res.get('val_mse_ratio'))}).",
         f"- AUROC for eventual success: **{_fmt(res['auroc'])}** on {res['auroc_source']} "
         f"(init states {res['heldout_init_states']}).",
+        *_episode_lines(res.get("episodes")),
         "",
         "| decision steps | rows | success rate | AUROC |",
         "|---|---:|---:|---:|",
