@@ -50,11 +50,11 @@ def resolve_compact(rest: str) -> Path:
 
 # The per-suite bundles of the paper's main table that `scripts/suite_bundle.sh` builds (TARGET: the reactive
 # success of the paper's Octo on that suite, its Table 1), for the one-line error when one is not installed yet.
-# (libero_object's validates on 10 resets per task: 5 chose a checkpoint at 36 % that evaluated at 23 %.)
+# (libero_object's trains on all 10 demos per task, validated on 10 resets per task: on its first demo only, whole
+# tasks flipped between 0 and 10 of 10 from one 100-step piece to the next, results/bundles/README.md.)
 BUILDABLE_BUNDLES = {
     "libero_object_paper": (
-        "NAME=libero_object_paper PER_TASK=10 MAX_DEMOS=1 EVERY=100 MAX_STEPS=1500 VAL=10 "
-        "scripts/suite_bundle.sh libero_object 37"
+        "NAME=libero_object_paper PER_TASK=10 EVERY=100 MAX_STEPS=1500 VAL=10 scripts/suite_bundle.sh libero_object 37"
     ),
     # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows)
     "libero_spatial": "TAG=libero_spatial_d50 VALUE_EPISODES=11 scripts/suite_bundle.sh libero_spatial 81",

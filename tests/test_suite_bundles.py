@@ -1,0 +1,106 @@
+"""Each shipped paper-matched suite bundle (`grid.presets.PAPER_BUNDLES`): what it ships, which suite it was
+trained for, and a few steps of it with a 2-iteration V-VLAPS search on the real simulator.
+
+A bundle that is not shipped yet has no case here; `test_every_paper_bundle_is_shipped_or_buildable` keeps the
+list honest (each one missing is named with the command that builds it).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from test_errors import assert_one_line_error, vvlaps
+from test_planning_cli import _determined_steps
+from vvlaps.grid.presets import PAPER_BUNDLES
+from vvlaps.policies.registry import BUILDABLE_BUNDLES, shipped_bundles, shipped_checkpoint, trained_suites
+
+MAX_BUNDLE_BYTES = 20 * 2**20  # the issue's limit per bundle: the wheel stays installable
+
+SHIPPED = {suite: spec.split(":", 1)[1] for suite, spec in PAPER_BUNDLES.items()}
+SHIPPED = {suite: name for suite, name in SHIPPED.items() if name in shipped_bundles()}
+
+
+def _dir(name: str) -> Path:
+    return shipped_checkpoint().parent / f"compact_{name}"
+
+
+def test_every_paper_bundle_is_shipped_or_buildable():
+    for suite, spec in PAPER_BUNDLES.items():
+        name = spec.split(":", 1)[1]
+        assert name in shipped_bundles() or name in BUILDABLE_BUNDLES, f"{suite}: {name} neither shipped nor buildable"
+        if name not in shipped_bundles():
+            assert f"scripts/suite_bundle.sh {suite} " in BUILDABLE_BUNDLES[name]
+
+
+@pytest.mark.parametrize("suite", sorted(SHIPPED))
+def test_bundle_layout_size_and_suite(suite):
+    root = _dir(SHIPPED[suite])
+    size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    assert size <= MAX_BUNDLE_BYTES, f"{root.name} is {size / 2**20:.1f} MB"
+    for part in ("model.safetensors", "config.json", "library.npy", "library.json", "MODEL_CARD.md"):
+        assert (root / part).is_file(), part
+    assert (root / "value_head" / "value_head.safetensors").is_file()
+    assert not (root / "optimizer.safetensors").exists(), "training state is not shipped"
+    config = json.loads((root / "config.json").read_text())
+    assert trained_suites(config["instructions"]) == [suite]
+    card = (root / "MODEL_CARD.md").read_text()
+    assert "scripts/suite_bundle.sh" in card and "reactive success" in card
+
+
+def _run(name: str, suite: str, out: Path, *extra: str):
+    return vvlaps(
+        "run",
+        "--policy",
+        f"compact:{name}",
+        "--suite",
+        suite,
+        "--task",
+        "0",
+        "--init-state",
+        "0",
+        "--planner",
+        "vvlaps",
+        "--budget",
+        "8",
+        "--preset",
+        "debug",
+        "--search",
+        "iterations=2",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        *extra,
+        env={"OMP_NUM_THREADS": "1"},  # the VLA's float sums, hence the actions, depend on the thread count
+    )
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize("suite", sorted(SHIPPED))
+def test_bundle_searches_its_suite_deterministically(suite, tmp_path):
+    """Its own library and value head, found beside it; the same seed gives the same actions while the searches
+    end by their iteration count."""
+    name = SHIPPED[suite]
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    for out in (a, b):
+        proc = _run(name, suite, out)
+        assert proc.returncode == 0, proc.stderr
+    ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ra["condition"] == "vvlaps" and ra["suite"] == suite
+    d0 = ra["decision_stats"][0]
+    assert d0["iterations"] == 2 and not d0["timed_out"], d0
+    assert any(k["value_est"] is not None for k in d0["root_children"]), "the shipped value head scored the root"
+    n = min(_determined_steps(ra), _determined_steps(rb))
+    assert n > 0 and ra["actions"][:n] == rb["actions"][:n], "same seed: the same actions"
+
+
+@pytest.mark.parametrize("suite", sorted(SHIPPED))
+def test_bundle_refuses_another_suite(suite, tmp_path):
+    other = "libero_goal" if suite != "libero_goal" else "libero_object"
+    proc = _run(SHIPPED[suite], other, tmp_path / "x.json")
+    assert_one_line_error(proc, f"was trained for {suite}, not for {other} task 0", "--allow-suite-mismatch")
+    assert not (tmp_path / "x.json").exists()
