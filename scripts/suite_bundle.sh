@@ -13,7 +13,10 @@
 # validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise), NAME the
 # bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the training run's and
 # reports' folder name (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never resumes another's),
-# TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`).
+# TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
+# UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
+# are tried for them, the policy never sees their instructions, and its validation, evaluation and value
+# rollouts run them with --allow-suite-mismatch, counted as they come out (the paper's Octo ran all ten).
 # A build whose best validation misses the target by more than 10 points stops there (exit 3), before the
 # evaluation and the value data: add demonstrations or steps and run it again under another TAG.
 set -euo pipefail
@@ -29,13 +32,19 @@ name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
 TASKS=${TASKS:-}
 tasks=(${TASKS:+--tasks "$TASKS"})
+unseen=(${UNSEEN:+--allow-suite-mismatch})
+demo_tasks=("${tasks[@]}")
+if [ -n "${UNSEEN:-}" ]; then
+  [ -n "$TASKS" ] || { echo "UNSEEN needs TASKS (the task ids the bundle is built on)" >&2; exit 2; }
+  demo_tasks=(--tasks "$(python -c 'import sys; u = sys.argv[2].split(","); print(",".join(t for t in sys.argv[1].split(",") if t not in u))' "$TASKS" "$UNSEEN")")
+fi
 demos="$OUT/${SUITE}_fast_${PER_TASK}${TASKS:+_tasks}.hdf5"  # (one TASKS set per suite and OUT)
 tag=${TAG:-$name}
 run="$OUT/runs/$tag"               # the training run (resumable) and a copy of it at every validation
 reports="$OUT/reports/$tag"
 mkdir -p "$run" "$reports"
 
-[ -f "$demos" ] || vvlaps demos generate --suite "$SUITE" "${tasks[@]}" --per-task "$PER_TASK" --render fast --seed 0 \
+[ -f "$demos" ] || vvlaps demos generate --suite "$SUITE" "${demo_tasks[@]}" --per-task "$PER_TASK" --render fast --seed 0 \
   --workers 2 --out "$demos"
 
 # Validation: train in EVERY-step pieces of one MAX_STEPS schedule; after each, random-reset success. Stop once two
@@ -47,7 +56,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
     vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" --stop-after "$EVERY" \
       --checkpoint-every "$EVERY" --seed 0 --threads 2 ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
-    vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" --random-resets "$VAL" --workers 2 --out "$val"
+    vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
   fi
   rate=$(python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$val")
   echo "[$name] validation after $s steps: $rate % (target $TARGET %)"
@@ -78,11 +87,11 @@ if [ ! -f "$ck/model.safetensors" ]; then
   rm -f "$ck/optimizer.safetensors" "$ck/train_state.json"  # training state: not shipped
 fi
 # Evaluated once, on the fixed init states.
-[ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0-9 --workers 2 \
+[ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0-9 --workers 2 \
   --out "$reports/eval.json"
-[ -f "$OUT/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0,3,6,9 \
+[ -f "$OUT/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0,3,6,9 \
   --episodes-per-state "$VALUE_EPISODES" --out "$OUT/$name.value.h5"
-[ -f "$OUT/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 1,2,4,5,7,8 \
+[ -f "$OUT/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 1,2,4,5,7,8 \
   --episodes-per-state 1 --out "$OUT/$name.heldout.h5"
 [ -f "$ck/value_head/value_head.safetensors" ] || vvlaps train-value --data "$OUT/$name.value.h5" \
   --out "$ck/value_head" --policy "$ck"

@@ -60,8 +60,9 @@ BUILDABLE_BUNDLES = {
     "libero_spatial": "TAG=libero_spatial_d50 VALUE_EPISODES=11 scripts/suite_bundle.sh libero_spatial 81",
     "libero_goal": "scripts/suite_bundle.sh libero_goal 88",
     "libero_10": "scripts/suite_bundle.sh libero_10 38",
-    # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample)
-    "libero_90": "TASKS=1,3,6,15,22,26,42,52,68,73 scripts/suite_bundle.sh libero_90 57",
+    # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample; the expert cannot open task 6's
+    # drawer, so that one has no demonstrations and runs unseen)
+    "libero_90": "TASKS=1,3,6,15,22,26,42,52,68,73 UNSEEN=6 scripts/suite_bundle.sh libero_90 57",
 }
 
 
