@@ -348,11 +348,12 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
 def store_rows(db: Path) -> list[dict]:
     """A store's rows as the driver hands them to `ResultStore.add_episode` (JSON columns as text)."""
     from vvlaps.store import ResultStore
+    from vvlaps.store.results import JSON_COLUMNS
 
     with ResultStore(db) as store:
         rows = store.episodes(with_actions=True)
     for r in rows:
-        for k in ("decision_stats", "packages", "machine"):
+        for k in JSON_COLUMNS:
             r[k] = json.dumps(r[k])
     return rows
 

@@ -141,6 +141,9 @@ EPISODE_COLUMNS = (
     "finished_at",
     "written_at",
 )
+# Columns stored as JSON text, and 0/1 integers read back as bools (`episodes`, and `store.transfer` going back).
+JSON_COLUMNS = ("decision_stats", "packages", "machine")
+BOOL_COLUMNS = ("success", "timed_out", "root_level_timeout")
 
 
 def encode_actions(actions: list[list[float]] | np.ndarray) -> tuple[bytes, str]:
@@ -287,9 +290,9 @@ class ResultStore:
         out = []
         for r in self.db.execute(f"SELECT {', '.join(cols)} FROM episodes ORDER BY id"):
             d = dict(r)
-            for k in ("decision_stats", "packages", "machine"):
+            for k in JSON_COLUMNS:
                 d[k] = json.loads(d[k])
-            for k in ("success", "timed_out", "root_level_timeout"):
+            for k in BOOL_COLUMNS:
                 d[k] = bool(d[k])
             out.append(d)
         return out

@@ -17,11 +17,10 @@ from typing import Any
 
 from vvlaps.conditions import CONDITIONS
 from vvlaps.errors import ConfigError
-from vvlaps.store.results import EPISODE_COLUMNS, ResultStore
+from vvlaps.io import atomic_path
+from vvlaps.store.results import BOOL_COLUMNS, EPISODE_COLUMNS, JSON_COLUMNS, ResultStore
 
 FORMAT = "vvlaps-grid-export/1"
-_JSON_COLUMNS = ("decision_stats", "packages", "machine")
-_BOOL_COLUMNS = ("success", "timed_out", "root_level_timeout")
 
 
 def export_store(db: str | Path, out: str | Path) -> int:
@@ -29,13 +28,12 @@ def export_store(db: str | Path, out: str | Path) -> int:
     with ResultStore(db) as store:
         configs = [{"config_hash": c["config_hash"], "resolved": c["resolved"]} for c in store.configs()]
         rows = store.episodes(with_actions=True)
-    tmp = Path(f"{out}.partial")
-    with gzip.open(tmp, "wt", encoding="utf-8") as f:
+    # (atomic: a stopped export leaves no truncated file under the name a later import would read)
+    with atomic_path(out) as tmp, gzip.open(tmp, "wt", encoding="utf-8") as f:
         f.write(json.dumps({"format": FORMAT, "configs": configs}, sort_keys=True) + "\n")
         for r in rows:
             r["actions"] = base64.b64encode(r["actions"]).decode("ascii")
             f.write(json.dumps(r, sort_keys=True, default=float) + "\n")
-    tmp.replace(out)  # a stopped export leaves no truncated file under the name a later import would read
     return len(rows)
 
 
@@ -59,9 +57,9 @@ def _read(path: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
         if r["condition"] not in CONDITIONS or r["config_hash"] not in hashes:
             raise ConfigError(f"{path} line {i}: unknown condition or config for {r['episode_key']}", "re-export it")
         row = {c: r[c] for c in EPISODE_COLUMNS if c != "written_at"}
-        for c in _JSON_COLUMNS:
+        for c in JSON_COLUMNS:
             row[c] = json.dumps(row[c], sort_keys=True)
-        for c in _BOOL_COLUMNS:
+        for c in BOOL_COLUMNS:
             row[c] = int(bool(row[c]))
         try:
             row["actions"] = base64.b64decode(row["actions"], validate=True)
