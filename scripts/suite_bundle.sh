@@ -16,7 +16,8 @@
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
 # are tried for them, the policy never sees their instructions, and its validation, evaluation and value
-# rollouts run them with --allow-suite-mismatch, counted as they come out (the paper's Octo ran all ten).
+# rollouts run them with --allow-suite-mismatch, counted as they come out (the paper's Octo ran all ten), and the
+# bundle's config.json lists them as `evaluated_unseen`, so that the bundle runs on them without that flag.
 # A build whose best validation misses the target by more than 10 points stops there (exit 3), before the
 # evaluation and the value data: add demonstrations or steps and run it again under another TAG.
 set -euo pipefail
@@ -85,6 +86,16 @@ ck="$OUT/compact_$name"
 if [ ! -f "$ck/model.safetensors" ]; then
   rm -rf "$ck" && cp -r "$run/step_$steps" "$ck"
   rm -f "$ck/optimizer.safetensors" "$ck/train_state.json"  # training state: not shipped
+  # The UNSEEN tasks' instructions, so that the bundle runs on them without --allow-suite-mismatch (the grid's
+  # libero_90 row) while every other unseen instruction is still refused.
+  [ -z "${UNSEEN:-}" ] || python - "$ck/config.json" "$SUITE" "$UNSEEN" <<'EOF'
+import json, sys
+from vvlaps.sim.suites import suite_instructions
+path, suite, unseen = sys.argv[1:]
+meta = json.load(open(path))
+meta["evaluated_unseen"] = [suite_instructions(suite)[int(t)] for t in unseen.split(",")]
+open(path, "w").write(json.dumps(meta, indent=2) + "\n")
+EOF
 fi
 # Evaluated once, on the fixed init states.
 [ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0-9 --workers 2 \

@@ -50,7 +50,15 @@ def test_bundle_layout_size_and_suite(suite):
     assert "scripts/suite_bundle.sh" in card and "reactive success" in card
 
 
-def _run(name: str, suite: str, out: Path, *extra: str):
+def _first_trained_task(name: str, suite: str) -> int:
+    """The bundle's first task of ``suite`` (libero_90's is built on its 10 sampled tasks, not on task 0)."""
+    from vvlaps.sim.suites import suite_instructions
+
+    known = set(json.loads((_dir(name) / "config.json").read_text())["instructions"])
+    return next(t for t, text in enumerate(suite_instructions(suite)) if text in known)
+
+
+def _run(name: str, suite: str, out: Path, *extra: str, task: int = 0):
     return vvlaps(
         "run",
         "--policy",
@@ -58,7 +66,7 @@ def _run(name: str, suite: str, out: Path, *extra: str):
         "--suite",
         suite,
         "--task",
-        "0",
+        str(task),
         "--init-state",
         "0",
         "--planner",
@@ -87,7 +95,7 @@ def test_bundle_searches_its_suite_deterministically(suite, tmp_path):
     name = SHIPPED[suite]
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     for out in (a, b):
-        proc = _run(name, suite, out)
+        proc = _run(name, suite, out, task=_first_trained_task(name, suite))
         assert proc.returncode == 0, proc.stderr
     ra, rb = json.loads(a.read_text()), json.loads(b.read_text())
     assert ra["condition"] == "vvlaps" and ra["suite"] == suite

@@ -71,6 +71,27 @@ def test_bundles_run_on_their_base_suites_variants_only():
         check_trained_for(weak, "libero_goal_swap", [0])
 
 
+def test_a_bundle_runs_the_unseen_tasks_it_was_built_for(tmp_path):
+    """libero_90's bundle is measured on task 6, which no expert demonstrates: its checkpoint lists that
+    instruction as `evaluated_unseen` (saved and loaded with it), which lets that task run without
+    --allow-suite-mismatch while a task it was neither trained nor built for is still refused."""
+    from conftest import make_tiny_policy
+    from vvlaps.policies.compact import CompactPolicy, save_checkpoint
+    from vvlaps.policies.registry import check_trained_for
+    from vvlaps.sim.suites import suite_instructions
+
+    names = suite_instructions("libero_90")
+    tiny = make_tiny_policy([names[1], names[3]])
+    with pytest.raises(ConfigError, match="not for libero_90 task 6 "):
+        check_trained_for(tiny, "libero_90", [1, 6])
+    tiny.ckpt.evaluated_unseen = [names[6]]
+    policy = CompactPolicy.load(save_checkpoint(tmp_path / "bundle", tiny.ckpt))
+    assert policy.evaluated_unseen == [names[6]] and policy.instructions == [names[1], names[3]]
+    check_trained_for(policy, "libero_90", [1, 3, 6])
+    with pytest.raises(ConfigError, match="not for libero_90 task 0 "):
+        check_trained_for(policy, "libero_90", [0, 6])
+
+
 @pytest.mark.sim
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_variant_builds_resets_replays_and_judges_success(family):

@@ -61,8 +61,12 @@ BUILDABLE_BUNDLES = {
     "libero_goal": "scripts/suite_bundle.sh libero_goal 88",
     "libero_10": "scripts/suite_bundle.sh libero_10 38",
     # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample; the expert cannot open task 6's
-    # drawer, so that one has no demonstrations and runs unseen)
-    "libero_90": "TASKS=1,3,6,15,22,26,42,52,68,73 UNSEEN=6 scripts/suite_bundle.sh libero_90 57",
+    # drawer, so that one has no demonstrations and runs unseen; 20 000 steps: on a 10 000-step schedule
+    # validation still rose at its end, 36 → 42 → 48 %, and the evaluation missed the band, results/bundles/)
+    "libero_90": (
+        "TAG=libero_90_s20k MAX_STEPS=20000 EVERY=2000 TASKS=1,3,6,15,22,26,42,52,68,73 UNSEEN=6 "
+        "scripts/suite_bundle.sh libero_90 57"
+    ),
 }
 
 
@@ -110,7 +114,7 @@ def check_trained_for(policy: Policy, suite: str, tasks, allow: bool = False) ->
     base = base_suite(suite)
     if base is not None and base != suite and base in trained_suites(known):
         return  # a perturbed variant of the suite it was trained on: running it there is the experiment
-    names, trained_on = suite_instructions(suite), set(known)
+    names, trained_on = suite_instructions(suite), set(known) | set(getattr(policy, "evaluated_unseen", ()))
     unseen = [t for t in tasks if names[t] not in trained_on]
     if unseen:
         t = unseen[0]

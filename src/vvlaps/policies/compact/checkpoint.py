@@ -61,6 +61,9 @@ class Checkpoint:
     text_embeddings: np.ndarray  # float32[len(instructions), text_dim]
     model: CompactVLA
     record: dict[str, Any] = field(default_factory=dict)
+    # Instructions of tasks the bundle was built to be measured on though no demonstration of them exists (libero_90
+    # task 6, whose drawer no expert opens): `registry.check_trained_for` lets them run, counted as they come out.
+    evaluated_unseen: list[str] = field(default_factory=list)
 
     def known_texts(self) -> dict[str, np.ndarray]:
         return dict(zip(self.instructions, self.text_embeddings, strict=True))
@@ -93,6 +96,8 @@ def save_checkpoint(path: str | Path, ckpt: Checkpoint, extra_files: dict[str, A
             "instructions": ckpt.instructions,
             "record": ckpt.record,
         }
+        if ckpt.evaluated_unseen:
+            meta["evaluated_unseen"] = ckpt.evaluated_unseen
         (tmp / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
         for name, obj in (extra_files or {}).items():
             if isinstance(obj, dict) and obj and all(isinstance(v, torch.Tensor) for v in obj.values()):
@@ -157,7 +162,9 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(
             f"{root}: {len(instructions)} instructions but {len(emb)} text embeddings", "the checkpoint is damaged"
         )
-    return Checkpoint(cfg, Normalizer.from_json(meta["normalizer"]), instructions, emb, model, meta.get("record", {}))
+    norm = Normalizer.from_json(meta["normalizer"])
+    unseen = list(meta.get("evaluated_unseen", []))
+    return Checkpoint(cfg, norm, instructions, emb, model, meta.get("record", {}), unseen)
 
 
 def read_json(path: Path) -> dict[str, Any] | None:

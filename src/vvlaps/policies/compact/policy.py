@@ -94,6 +94,11 @@ class CompactPolicy:
         """The instructions it was trained on (`registry.check_trained_for`)."""
         return list(self.ckpt.instructions)
 
+    @property
+    def evaluated_unseen(self) -> list[str]:
+        """Instructions it never saw but was built to be measured on (`Checkpoint.evaluated_unseen`)."""
+        return list(self.ckpt.evaluated_unseen)
+
     def text_embedding(self, instruction: str) -> np.ndarray:
         return text_encoder.encode([instruction], known=self._known)[0]
 
