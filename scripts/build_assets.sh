@@ -52,4 +52,4 @@ for name, cmd in BUILDABLE_BUNDLES.items():
     if name in shipped_bundles():  # only those that ship: the others have not met their band yet
         print(cmd)
 PY
-echo "paper-matched bundles in $OUT/compact_*; copy them to src/vvlaps/assets/ to ship them"
+echo "paper-matched bundles in $OUT/builds/*/compact_*; copy them to src/vvlaps/assets/ to ship them"

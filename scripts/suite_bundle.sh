@@ -11,8 +11,9 @@
 # libero_spatial at 8-12 % after 1500 steps, docs/design.md), EVERY steps between validations (1000), MAX_STEPS the
 # cosine schedule's length (10000, the strong libero_object bundle's), VAL random resets per task per
 # validation (5), VALUE_EPISODES episodes per value init state (6: 0 noise-free, the rest with arm noise), NAME the
-# bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the training run's and
-# reports' folder name (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never resumes another's),
+# bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the folder name of the
+# training run, the reports and the build (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never
+# resumes or reuses another's: the bundle lands in OUT/builds/TAG/compact_NAME),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
 # are tried for them, the policy never sees their instructions, and its validation, evaluation and value
@@ -43,7 +44,10 @@ demos="$OUT/${SUITE}_fast_${PER_TASK}${TASKS:+_tasks}.hdf5"  # (one TASKS set pe
 tag=${TAG:-$name}
 run="$OUT/runs/$tag"               # the training run (resumable) and a copy of it at every validation
 reports="$OUT/reports/$tag"
-mkdir -p "$run" "$reports"
+# The chosen checkpoint and its value data, per TAG too: keyed by NAME, a rebuild under another TAG skipped its own
+# choice and took the previous build's checkpoint (and resumed its value rollouts), found under the same name.
+build="$OUT/builds/$tag"
+mkdir -p "$run" "$reports" "$build"
 
 [ -f "$demos" ] || vvlaps demos generate --suite "$SUITE" "${demo_tasks[@]}" --per-task "$PER_TASK" --render fast --seed 0 \
   --workers 2 --out "$demos"
@@ -82,7 +86,7 @@ if ((miss)); then
   echo "[$name] no validated step count within 10 points of $TARGET % (see $choice): more demonstrations (PER_TASK) or steps (MAX_STEPS), under another TAG" >&2
   exit 3
 fi
-ck="$OUT/compact_$name"
+ck="$build/compact_$name"
 if [ ! -f "$ck/model.safetensors" ]; then
   rm -rf "$ck" && cp -r "$run/step_$steps" "$ck"
   rm -f "$ck/optimizer.safetensors" "$ck/train_state.json"  # training state: not shipped
@@ -100,14 +104,14 @@ fi
 # Evaluated once, on the fixed init states.
 [ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0-9 --workers 2 \
   --out "$reports/eval.json"
-[ -f "$OUT/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0,3,6,9 \
-  --episodes-per-state "$VALUE_EPISODES" --out "$OUT/$name.value.h5"
-[ -f "$OUT/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 1,2,4,5,7,8 \
-  --episodes-per-state 1 --out "$OUT/$name.heldout.h5"
-[ -f "$ck/value_head/value_head.safetensors" ] || vvlaps train-value --data "$OUT/$name.value.h5" \
+[ -f "$build/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0,3,6,9 \
+  --episodes-per-state "$VALUE_EPISODES" --out "$build/$name.value.h5"
+[ -f "$build/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 1,2,4,5,7,8 \
+  --episodes-per-state 1 --out "$build/$name.heldout.h5"
+[ -f "$ck/value_head/value_head.safetensors" ] || vvlaps train-value --data "$build/$name.value.h5" \
   --out "$ck/value_head" --policy "$ck"
-[ -f "$ck/library.npy" ] || vvlaps build-library --rollouts "$OUT/$name.value.h5" "$demos" --k 2000 \
+[ -f "$ck/library.npy" ] || vvlaps build-library --rollouts "$build/$name.value.h5" "$demos" --k 2000 \
   --out "$ck/library.npy"
-[ -d "$reports/value" ] || vvlaps value-report --head "$ck/value_head" --data "$OUT/$name.value.h5" \
-  --heldout "$OUT/$name.heldout.h5" --out "$reports/value"
+[ -d "$reports/value" ] || vvlaps value-report --head "$ck/value_head" --data "$build/$name.value.h5" \
+  --heldout "$build/$name.heldout.h5" --out "$reports/value"
 echo "bundle in $ck (reports in $reports); copy it to src/vvlaps/assets/ to ship it"
