@@ -16,9 +16,10 @@
 # resumes or reuses another's: the bundle lands in OUT/builds/TAG/compact_NAME),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
-# are tried for them, the policy never sees their instructions, and its validation, evaluation and value
-# rollouts run them with --allow-suite-mismatch, counted as they come out (the paper's Octo ran all ten), and the
-# bundle's config.json lists them as `evaluated_unseen`, so that the bundle runs on them without that flag.
+# are tried for them, the policy never sees their instructions, its validations run them with
+# --allow-suite-mismatch, and the chosen checkpoint's config.json lists them as `evaluated_unseen`, so that the
+# bundle's evaluation, value rollouts and grid row run them without that flag, counted as they come out (the
+# paper's Octo ran all ten), while any other instruction it never saw is still refused.
 # A build whose best validation misses the target by more than 10 points stops there (exit 3), before the
 # evaluation and the value data: add demonstrations or steps and run it again under another TAG.
 set -euo pipefail
@@ -34,7 +35,7 @@ name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
 TASKS=${TASKS:-}
 tasks=(${TASKS:+--tasks "$TASKS"})
-unseen=(${UNSEEN:+--allow-suite-mismatch})
+unseen=(${UNSEEN:+--allow-suite-mismatch})  # the validations' checkpoints do not list them
 demo_tasks=("${tasks[@]}")
 if [ -n "${UNSEEN:-}" ]; then
   [ -n "$TASKS" ] || { echo "UNSEEN needs TASKS (the task ids the bundle is built on)" >&2; exit 2; }
@@ -102,11 +103,11 @@ open(path, "w").write(json.dumps(meta, indent=2) + "\n")
 EOF
 fi
 # Evaluated once, on the fixed init states.
-[ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0-9 --workers 2 \
+[ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0-9 --workers 2 \
   --out "$reports/eval.json"
-[ -f "$build/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 0,3,6,9 \
+[ -f "$build/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0,3,6,9 \
   --episodes-per-state "$VALUE_EPISODES" --out "$build/$name.value.h5"
-[ -f "$build/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --init-states 1,2,4,5,7,8 \
+[ -f "$build/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 1,2,4,5,7,8 \
   --episodes-per-state 1 --out "$build/$name.heldout.h5"
 [ -f "$ck/value_head/value_head.safetensors" ] || vvlaps train-value --data "$build/$name.value.h5" \
   --out "$ck/value_head" --policy "$ck"

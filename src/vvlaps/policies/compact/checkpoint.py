@@ -162,9 +162,15 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(
             f"{root}: {len(instructions)} instructions but {len(emb)} text embeddings", "the checkpoint is damaged"
         )
-    norm = Normalizer.from_json(meta["normalizer"])
-    unseen = list(meta.get("evaluated_unseen", []))
-    return Checkpoint(cfg, norm, instructions, emb, model, meta.get("record", {}), unseen)
+    return Checkpoint(
+        cfg,
+        Normalizer.from_json(meta["normalizer"]),
+        instructions,
+        emb,
+        model,
+        record=meta.get("record", {}),
+        evaluated_unseen=list(meta.get("evaluated_unseen", [])),
+    )
 
 
 def read_json(path: Path) -> dict[str, Any] | None:
