@@ -21,10 +21,14 @@
 # bundle's evaluation, value rollouts and grid row run them without that flag, counted as they come out (the
 # paper's Octo ran all ten), while any other instruction it never saw is still refused.
 # A build whose best validation misses the target by more than 10 points stops there (exit 3), before the
-# evaluation and the value data: add demonstrations or steps and run it again under another TAG.
+# evaluation and the value data: add demonstrations or steps and run it again under another TAG. One whose
+# evaluation lands outside the target's ±10 points stops after it (exit 4). A finished build writes the bundle's
+# MODEL_CARD.md (`scripts/model_card.py`) from its reports and the wall time of each step (timings.jsonl).
 set -euo pipefail
 SUITE=$1
 TARGET=$2
+given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS TASKS UNSEEN; do
+  [ -z "${!v:-}" ] || printf '%s=%s ' "$v" "${!v}"; done)  # (the model card's rebuild line)
 OUT=${OUT:-build/assets}
 PER_TASK=${PER_TASK:-50}
 EVERY=${EVERY:-1000}
@@ -49,8 +53,15 @@ reports="$OUT/reports/$tag"
 # choice and took the previous build's checkpoint (and resumed its value rollouts), found under the same name.
 build="$OUT/builds/$tag"
 mkdir -p "$run" "$reports" "$build"
+# Each step's wall time, for the model card's cost line (a resumed build adds the pieces it ran again).
+timed() {
+  local step=$1 t0=$SECONDS
+  shift
+  "$@"
+  printf '{"step": "%s", "seconds": %d}\n' "$step" $((SECONDS - t0)) >>"$reports/timings.jsonl"
+}
 
-[ -f "$demos" ] || vvlaps demos generate --suite "$SUITE" "${demo_tasks[@]}" --per-task "$PER_TASK" --render fast --seed 0 \
+[ -f "$demos" ] || timed demonstrations vvlaps demos generate --suite "$SUITE" "${demo_tasks[@]}" --per-task "$PER_TASK" --render fast --seed 0 \
   --workers 2 --out "$demos"
 
 # Validation: train in EVERY-step pieces of one MAX_STEPS schedule; after each, random-reset success. Stop once two
@@ -59,10 +70,10 @@ above=0
 for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
   val="$reports/val_$s.json"
   if [ ! -f "$val" ]; then
-    vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" --stop-after "$EVERY" \
+    timed training vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" --stop-after "$EVERY" \
       --checkpoint-every "$EVERY" --seed 0 --threads 2 ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
-    vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
+    timed validation vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
   fi
   rate=$(python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$val")
   echo "[$name] validation after $s steps: $rate % (target $TARGET %)"
@@ -103,16 +114,24 @@ open(path, "w").write(json.dumps(meta, indent=2) + "\n")
 EOF
 fi
 # Evaluated once, on the fixed init states.
-[ -f "$reports/eval.json" ] || vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0-9 --workers 2 \
-  --out "$reports/eval.json"
-[ -f "$build/$name.value.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0,3,6,9 \
+[ -f "$reports/eval.json" ] || timed evaluation vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" \
+  --init-states 0-9 --workers 2 --out "$reports/eval.json"
+# Outside the paper's band the bundle is not paper-matched: stop before the value data (~20-30 min) is spent on it.
+rate=$(python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$reports/eval.json")
+if ((rate > TARGET + 10 || rate < TARGET - 10)); then
+  echo "[$name] evaluated at $rate %, outside $TARGET ± 10 % ($reports/eval.json): not paper-matched; report it and build again under another TAG" >&2
+  exit 4
+fi
+[ -f "$build/$name.value.h5" ] || timed "value rollouts" vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 0,3,6,9 \
   --episodes-per-state "$VALUE_EPISODES" --out "$build/$name.value.h5"
-[ -f "$build/$name.heldout.h5" ] || vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 1,2,4,5,7,8 \
+[ -f "$build/$name.heldout.h5" ] || timed "held-out rollouts" vvlaps collect --policy "$ck" --suite "$SUITE" "${tasks[@]}" --init-states 1,2,4,5,7,8 \
   --episodes-per-state 1 --out "$build/$name.heldout.h5"
-[ -f "$ck/value_head/value_head.safetensors" ] || vvlaps train-value --data "$build/$name.value.h5" \
+[ -f "$ck/value_head/value_head.safetensors" ] || timed "value head" vvlaps train-value --data "$build/$name.value.h5" \
   --out "$ck/value_head" --policy "$ck"
-[ -f "$ck/library.npy" ] || vvlaps build-library --rollouts "$build/$name.value.h5" "$demos" --k 2000 \
+[ -f "$ck/library.npy" ] || timed library vvlaps build-library --rollouts "$build/$name.value.h5" "$demos" --k 2000 \
   --out "$ck/library.npy"
-[ -d "$reports/value" ] || vvlaps value-report --head "$ck/value_head" --data "$build/$name.value.h5" \
+[ -d "$reports/value" ] || timed "value report" vvlaps value-report --head "$ck/value_head" --data "$build/$name.value.h5" \
   --heldout "$build/$name.heldout.h5" --out "$reports/value"
+python "$(dirname "$0")/model_card.py" "$ck" "$reports" --suite "$SUITE" --target "$TARGET" \
+  --command "${given}scripts/suite_bundle.sh $SUITE $TARGET"
 echo "bundle in $ck (reports in $reports); copy it to src/vvlaps/assets/ to ship it"

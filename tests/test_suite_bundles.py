@@ -112,3 +112,35 @@ def test_bundle_refuses_another_suite(suite, tmp_path):
     proc = _run(SHIPPED[suite], other, tmp_path / "x.json")
     assert_one_line_error(proc, f"was trained for {suite}, not for {other} task 0", "--allow-suite-mismatch")
     assert not (tmp_path / "x.json").exists()
+
+
+def _model_card(bundle: Path, reports: Path, out: Path):
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "model_card.py"
+    command = "NAME=libero_object_paper PER_TASK=10 scripts/suite_bundle.sh libero_object 37"
+    args = [str(bundle), str(reports), "--suite", "libero_object", "--target", "37", "--command", command]
+    return subprocess.run([sys.executable, str(script), *args, "--out", str(out)], capture_output=True, text=True)
+
+
+def test_model_card_is_written_from_the_builds_own_files(tmp_path):
+    """`scripts/model_card.py` on the shipped libero_object_paper bundle and its committed build reports: the card
+    carries their numbers (the evaluation, the validation choice, the value data), not ones typed in; with a report
+    missing it names the file in one line and writes nothing."""
+    reports = Path(__file__).resolve().parents[1] / "results" / "bundles" / "libero_object_paper"
+    card = tmp_path / "MODEL_CARD.md"
+    proc = _model_card(_dir("libero_object_paper"), reports, card)
+    assert proc.returncode == 0, proc.stderr
+    text = card.read_text()
+    ev = json.loads((reports / "eval.json").read_text())
+    ok = sum(t["successes"] for t in ev["tasks"])
+    assert f"**{ok}/100**" in text and "reactive success" in text and "scripts/suite_bundle.sh libero_object 37" in text
+    assert "**500** steps" in text and "**16066 decision rows**" in text
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    (partial / "eval.json").write_text((reports / "eval.json").read_text())
+    proc = _model_card(_dir("libero_object_paper"), partial, tmp_path / "none.md")
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode != 0 and len(err) == 1 and "choice.json is missing" in err[0], proc.stderr
+    assert not (tmp_path / "none.md").exists()

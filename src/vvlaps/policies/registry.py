@@ -56,8 +56,12 @@ BUILDABLE_BUNDLES = {
     "libero_object_paper": (
         "NAME=libero_object_paper PER_TASK=10 EVERY=100 MAX_STEPS=1500 VAL=10 scripts/suite_bundle.sh libero_object 37"
     ),
-    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows)
-    "libero_spatial": "TAG=libero_spatial_d50 VALUE_EPISODES=11 scripts/suite_bundle.sh libero_spatial 81",
+    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows; 20 000
+    # steps: on a 10 000-step schedule tasks 4 and 5 stayed at 0 from 8000 steps on and the evaluation missed
+    # the band, 62/100, results/bundles/)
+    "libero_spatial": (
+        "TAG=libero_spatial_s20k MAX_STEPS=20000 EVERY=2000 VALUE_EPISODES=11 scripts/suite_bundle.sh libero_spatial 81"
+    ),
     "libero_goal": "scripts/suite_bundle.sh libero_goal 88",
     "libero_10": "scripts/suite_bundle.sh libero_10 38",
     # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample; the expert cannot open task 6's
