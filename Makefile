@@ -31,13 +31,13 @@ demo: $(STAMP)
 # One pytest worker per core, at most 4, a test file per worker (its module fixtures build each env once): on
 # 2 cores 13 min instead of 20 (the simulator, the renderer and the tiny VLAs are single-threaded).
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile
+	$(BIN)/ruff check src tests benchmarks scripts
+	$(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile --durations=15
 
 # The tests that need no LIBERO env and no long setup (the search on tests/fakes/bandit.py, tree, sampler, suites,
 # errors): about a minute on 2 cores. `make test` runs these and the `sim` and `slow` ones.
 test-fast: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/python -m pytest -q -m "not sim and not slow"
 
 bench: $(STAMP)
