@@ -43,8 +43,8 @@ echo "bundles in $OUT/compact_*; copy them to src/vvlaps/assets/ to ship them"
 
 # The paper-matched bundles of the five-suite table (`vvlaps grid --preset paper-cpu`), each with the knobs it
 # was built with (`vvlaps.policies.registry.BUILDABLE_BUNDLES`, one source for them); each takes ~1.5-2.5 h.
-# A build whose validation or evaluation misses its target stops with exit 3 or 4 (`scripts/suite_bundle.sh`): that bundle is then
-# not rebuilt, and the others still are.
+# A build whose validation or evaluation misses its target stops with exit 3 or 4 (`scripts/suite_bundle.sh`):
+# that bundle is then not rebuilt, and the others still are.
 export OUT
 python - <<'PY' | while read -r cmd; do env $cmd || echo "not rebuilt: $cmd (exit $?)" >&2; done
 from vvlaps.policies.registry import BUILDABLE_BUNDLES, shipped_bundles

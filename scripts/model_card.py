@@ -175,10 +175,9 @@ def main() -> None:
     lines = header(a.bundle.name, a.suite, a.target, meta, a.bundle, ev) + choice_section(choice)
     lines += value_section(report, head) + library_section(lib)
     lines += ["## Rebuild", "", "```bash", a.command, "```", ""]
-    spent = timings(a.reports)
-    lines += [f"{spent} " if spent else "", f"Reports: `{a.reports}`."]
+    lines.append(" ".join(part for part in (timings(a.reports), f"Reports: `{a.reports}`.") if part))
     out = a.out or a.bundle / "MODEL_CARD.md"
-    out.write_text("\n".join(lines).replace("\n\n\n", "\n\n") + "\n")
+    out.write_text("\n".join(lines) + "\n")
     print(f"wrote {out}")
 
 

@@ -53,6 +53,8 @@ reports="$OUT/reports/$tag"
 # choice and took the previous build's checkpoint (and resumed its value rollouts), found under the same name.
 build="$OUT/builds/$tag"
 mkdir -p "$run" "$reports" "$build"
+# The success rate, in whole percent, of an eval-policy report.
+percent() { python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$1"; }
 # Each step's wall time, for the model card's cost line (a resumed build adds the pieces it ran again).
 timed() {
   local step=$1 t0=$SECONDS
@@ -75,7 +77,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
     timed validation vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
   fi
-  rate=$(python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$val")
+  rate=$(percent "$val")
   echo "[$name] validation after $s steps: $rate % (target $TARGET %)"
   if ((rate > TARGET + 10)); then above=$((above + 1)); else above=0; fi
   ((above >= 2)) && break
@@ -117,7 +119,7 @@ fi
 [ -f "$reports/eval.json" ] || timed evaluation vvlaps eval-policy --policy "$ck" --suite "$SUITE" "${tasks[@]}" \
   --init-states 0-9 --workers 2 --out "$reports/eval.json"
 # Outside the paper's band the bundle is not paper-matched: stop before the value data (~20-30 min) is spent on it.
-rate=$(python -c "import json,sys; print(round(100*json.load(open(sys.argv[1]))['success_rate']))" "$reports/eval.json")
+rate=$(percent "$reports/eval.json")
 if ((rate > TARGET + 10 || rate < TARGET - 10)); then
   echo "[$name] evaluated at $rate %, outside $TARGET ± 10 % ($reports/eval.json): not paper-matched; report it and build again under another TAG" >&2
   exit 4
