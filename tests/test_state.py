@@ -48,19 +48,56 @@ def test_snapshot_restores_success_and_counters(object_sim):
     assert sim.episode_steps == 0 and not sim.done and not sim.success
 
 
-def test_random_reset_depends_on_its_seed_only():
-    """A soft reset puts fixtures home first: the scene of a seed does not depend on the episodes before it."""
+@pytest.fixture(scope="module")
+def spatial_sim():
+    """libero_spatial task 7, "the black bowl on the stove": objects on fixtures' regions, two fixtures that
+    LIBERO moves at every reset (the wooden cabinet and the stove)."""
     from vvlaps.sim import make_simulator
 
-    sim = make_simulator("libero_spatial", 7)  # "the black bowl on the stove": placed on a fixture's region
-    try:
-        sim.reset_random(0)
-        first = np.array(sim.env.sim.data.qpos)
-        sim.reset_random(5)
-        sim.reset(3)
-        sim.reset_random(0)
-        np.testing.assert_array_equal(np.array(sim.env.sim.data.qpos), first)
-        touching = sim.scene().touching
-        assert any("bowl" in " ".join(p) and "stove" in " ".join(p) for p in touching), touching
-    finally:
-        sim.close()
+    sim = make_simulator("libero_spatial", 7)
+    yield sim
+    sim.close()
+
+
+def test_random_reset_depends_on_its_seed_only(spatial_sim):
+    """A soft reset puts fixtures home first: the scene of a seed does not depend on the episodes before it."""
+    sim = spatial_sim
+    sim.reset_random(0)
+    first = np.array(sim.env.sim.data.qpos)
+    sim.reset_random(5)
+    sim.reset(3)
+    sim.reset_random(0)
+    np.testing.assert_array_equal(np.array(sim.env.sim.data.qpos), first)
+    touching = sim.scene().touching
+    assert any("bowl" in " ".join(p) and "stove" in " ".join(p) for p in touching), touching
+
+
+def test_random_reset_starts_the_arm_off_nominal_as_the_init_states_do(spatial_sim):
+    """The init states' arm joints scatter ~0.02 rad around the nominal pose; a random reset's do too, drawn
+    from its seed (a reset without the draw starts every episode at the nominal pose: a spread of 0)."""
+    sim = spatial_sim
+    robot = sim.env.robots[0]
+    nominal, joints = np.asarray(robot.init_qpos), robot._ref_joint_pos_indexes
+    init_dev = np.array([sim.task.init_state(i)[1:][joints] - nominal for i in range(20)])
+    rand_dev = []
+    for seed in range(20):
+        sim.reset_random(seed)
+        rand_dev.append(np.array(sim.env.sim.data.qpos[joints]) - nominal)
+    rand_dev = np.array(rand_dev)
+    assert 0.5 < rand_dev.std() / init_dev.std() < 2.0, (rand_dev.std(), init_dev.std())
+    assert np.abs(rand_dev.mean(0)).max() < 0.02, "scattered around the nominal pose, not moved off it"
+    sim.reset_random(3)
+    np.testing.assert_array_equal(sim.env.sim.data.qpos[joints], nominal + rand_dev[3])
+
+
+def test_each_init_state_has_its_own_fixture_layout(spatial_sim):
+    """LIBERO draws the fixtures' ~1 cm jitter at every episode's reset: init state i draws it from its own seed,
+    the same every time, and different init states get different cabinet poses."""
+    sim = spatial_sim
+    cabinet = sim.env.sim.model.body_name2id("wooden_cabinet_1_main")
+    poses = []
+    for i in (0, 1, 2, 0):
+        sim.reset(i)
+        poses.append(np.array(sim.env.sim.model.body_pos[cabinet]))
+    np.testing.assert_array_equal(poses[3], poses[0])
+    assert min(np.abs(poses[a] - poses[b]).max() for a, b in ((0, 1), (0, 2), (1, 2))) > 1e-4, poses

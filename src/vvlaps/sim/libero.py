@@ -28,6 +28,14 @@ from vvlaps.sim.types import DEFAULT_CAMERAS, CameraSpec, Observation, RenderMod
 # No episode under any protocol gets near this; we track the step limit ourselves.
 _HORIZON = 1_000_000
 _PROPRIO_SENSORS = ("robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos", "robot0_joint_pos")
+# The fixed init states start the arm off its nominal joints: their 7 arm joints scatter with a standard deviation
+# of 0.015-0.025 rad around it on every suite (measured over init states 0-49 of libero_object, _spatial, _goal,
+# _10 and _90 tasks), robosuite's default initialization noise (Gaussian, magnitude 0.02) under which LIBERO's
+# data was recorded. LIBERO's env builds the robot without it, so a random reset starts the arm exactly nominal:
+# every demonstration and validation episode began from one arm pose that no evaluation episode has. A random
+# reset draws it (from its own seed) as the init states have it.
+ARM_INIT_NOISE = 0.02
+_ARM_NOISE_STREAM = 1  # keeps the arm's draw apart from the placement samplers' (np.random seeded with the seed)
 _LIVE: weakref.WeakSet[LiberoSimulator] = weakref.WeakSet()
 _ATEXIT_REGISTERED = False
 
@@ -64,8 +72,8 @@ class LiberoSimulator:
     Args:
         task: the task (see `vvlaps.sim.suites.get_task`).
         render: ``"exact"`` (LIBERO's look) or ``"fast"`` (no MSAA, simplified visual meshes).
-        layout_seed: seeds robosuite's placement samplers on `reset`; fixes the fixture layout (fixed init states
-            only set qpos/qvel, and LIBERO moves fixtures such as cabinets by ±1 cm at reset).
+        layout_seed: with the init state's id, seeds robosuite's placement samplers on `reset`: a fixed init state
+            sets only qpos/qvel, and LIBERO moves fixtures such as cabinets by up to ~1.5 cm at every reset.
         split_step: step with one MuJoCo forward pass per substep (`vvlaps.sim.stepping`, bit-identical and
             ~1.5x faster); ``False`` calls robosuite's own ``env.step``.
         fast_arm: with ``split_step``, compute the OSC controller and gripper of the substeps that set no goal in
@@ -156,10 +164,14 @@ class LiberoSimulator:
     def reset(self, init_state_id: int) -> SimState:
         """Start the episode at fixed init state ``init_state_id`` and run the protocol's wait steps.
 
-        Same calls as LIBERO's own evaluation: ``env.reset()``, ``set_init_state``, then the wait action.
+        Same calls as LIBERO's own evaluation: ``env.reset()``, ``set_init_state``, then the wait action. Each init
+        state gets its own fixture layout (seed ``layout_seed + init_state_id``), as each of LIBERO's episodes draws
+        one at its reset: with one layout for all of them, a fixture task's 10 or 50 evaluation episodes shared
+        one cabinet pose (measured: libero_90 task 22, a compact VLA closed the drawer on 0 of init states 0-9 at
+        layout seed 0 and on 3 of 10 with a layout each, the same init states).
         """
         init = self.task.init_state(init_state_id)
-        self._reset_env(self.layout_seed)
+        self._reset_env(self.layout_seed + init_state_id)
         env = self.env
         if init.shape != (1 + env.sim.model.nq + env.sim.model.nv,):
             raise StateMismatchError(f"init state of length {len(init)} does not fit {self.task.key}")
@@ -169,8 +181,15 @@ class LiberoSimulator:
         return self._wait()
 
     def reset_random(self, seed: int) -> SimState:
-        """Start an episode from a fresh random placement (``env.reset()`` seeded), never a fixed init state."""
+        """Start an episode from a fresh random placement (``env.reset()`` seeded), never a fixed init state, with
+        the arm's joints off nominal as the init states have them (`ARM_INIT_NOISE`)."""
         self._reset_env(seed)
+        env = self.env
+        joints = env.robots[0]._ref_joint_pos_indexes
+        noise = np.random.default_rng([seed, _ARM_NOISE_STREAM]).normal(0.0, ARM_INIT_NOISE, len(joints))
+        env.sim.data.qpos[joints] += noise  # after the reset, as set_init_state moves it: the controller's
+        env.sim.forward()  # nullspace target stays the nominal pose in both
+        env._post_process()
         return self._wait()
 
     def _reset_env(self, seed: int) -> None:
