@@ -66,7 +66,8 @@ BUILDABLE_BUNDLES = {
     "libero_10": "scripts/suite_bundle.sh libero_10 38",
     # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample; the expert cannot open task 6's
     # drawer, so that one has no demonstrations and runs unseen; 20 000 steps: on a 10 000-step schedule
-    # validation still rose at its end, 36 → 42 → 48 %, and the evaluation missed the band, results/bundles/)
+    # validation still rose at its end, 36 → 42 → 48 %, and the evaluation missed the band, results/bundles/;
+    # the shipped compact_libero_90 was built by it at 8a8293d, before random resets drew the arm's noise)
     "libero_90": (
         "TAG=libero_90_s20k MAX_STEPS=20000 EVERY=2000 TASKS=1,3,6,15,22,26,42,52,68,73 UNSEEN=6 "
         "scripts/suite_bundle.sh libero_90 57"
