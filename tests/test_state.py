@@ -79,15 +79,15 @@ def test_random_reset_starts_the_arm_off_nominal_as_the_init_states_do(spatial_s
     robot = sim.env.robots[0]
     nominal, joints = np.asarray(robot.init_qpos), robot._ref_joint_pos_indexes
     init_dev = np.array([sim.task.init_state(i)[1:][joints] - nominal for i in range(20)])
-    rand_dev = []
+    rand = []
     for seed in range(20):
         sim.reset_random(seed)
-        rand_dev.append(np.array(sim.env.sim.data.qpos[joints]) - nominal)
-    rand_dev = np.array(rand_dev)
+        rand.append(np.array(sim.env.sim.data.qpos[joints]))
+    rand_dev = np.array(rand) - nominal
     assert 0.5 < rand_dev.std() / init_dev.std() < 2.0, (rand_dev.std(), init_dev.std())
     assert np.abs(rand_dev.mean(0)).max() < 0.02, "scattered around the nominal pose, not moved off it"
     sim.reset_random(3)
-    np.testing.assert_array_equal(sim.env.sim.data.qpos[joints], nominal + rand_dev[3])
+    np.testing.assert_array_equal(sim.env.sim.data.qpos[joints], rand[3])
 
 
 def test_each_init_state_has_its_own_fixture_layout(spatial_sim):

@@ -187,8 +187,10 @@ class LiberoSimulator:
         env = self.env
         joints = env.robots[0]._ref_joint_pos_indexes
         noise = np.random.default_rng([seed, _ARM_NOISE_STREAM]).normal(0.0, ARM_INIT_NOISE, len(joints))
-        env.sim.data.qpos[joints] += noise  # after the reset, as set_init_state moves it: the controller's
-        env.sim.forward()  # nullspace target stays the nominal pose in both
+        # After the reset, as set_init_state moves the arm: the controller's nullspace target stays the nominal
+        # pose in both.
+        env.sim.data.qpos[joints] += noise
+        env.sim.forward()
         env._post_process()
         return self._wait()
 
