@@ -1,7 +1,6 @@
 """The libero_spatial / libero_goal / libero_10 scripted experts: one real episode per skill kind, no mocks.
 
-Episodes start from fixed init states (seeded random resets depend on the env's previous layout, see
-`LIBERO_FACTS`-style notes in the experts' docstrings), so each case is reproducible. Each must succeed.
+Episodes start from fixed init states or seeded random resets, so each case is reproducible. Each must succeed.
 """
 
 from __future__ import annotations
@@ -173,3 +172,38 @@ def test_level_hand_frames():
         np.testing.assert_allclose(down[:, 2], [0.0, 0.0, -1.0])
         np.testing.assert_allclose(axis_rotation_of(rotation_error(down, mat)) @ down, mat, atol=1e-9)
     assert np.allclose(level_mat(inward, True)[:, 0], -level_mat(inward, False)[:, 0])
+
+
+@pytest.mark.sim
+def test_bowl_pushed_clear_then_top_drawer_dragged_open():
+    """libero_goal task 3 from random reset 3, where the open drawer would hang 1.8 cm over the bowl: the bowl is
+    pushed out first, the drawer dragged open top-down, and the bowl goes in. Control: the handle-grasp plan
+    (24/50 on random resets, `results/experts/`) fails from the same start, its hand stopped by the drawer."""
+    from vvlaps.policies.experts.drawer_drag import DragDrawer, clear_of_drawer
+    from vvlaps.policies.experts.push import Push
+    from vvlaps.policies.experts.suites import skills_for
+    from vvlaps.sim import make_simulator
+
+    sim = make_simulator("libero_goal", 3)
+    bowl, joint = "akita_black_bowl_1", "wooden_cabinet_1_top_level"
+
+    def run(expert: ScriptedExpert, grasp_plan: bool = False) -> bool:
+        sim.reset_random(3)
+        expert.reset()
+        if grasp_plan:  # Settle, then libero_10's way: the handle grasp, no push (after reset(), which replans)
+            expert.skills = [expert.skills[0], *skills_for(tuple(sim.task.problem.goal[0]))]
+        while not sim.done:
+            sim.step_chunk(expert.act([sim.observe(cameras=(), privileged=True)]).chunks[0])
+        return sim.success
+
+    try:
+        sim.reset_random(3)
+        assert clear_of_drawer(joint, bowl, -0.13)(sim.scene()) is not None, "a push is due from this start"
+        expert = ScriptedExpert(sim.task)
+        kinds = [type(s) for s in expert.skills]
+        assert Push in kinds and DragDrawer in kinds and kinds.index(Push) < kinds.index(DragDrawer)
+        assert run(expert), f"ended in phase {expert.phase}"
+        assert all(s.phase == "done" for s in expert.finished)
+        assert not run(ScriptedExpert(sim.task), grasp_plan=True), "the control must fail, or this shows nothing"
+    finally:
+        sim.close()

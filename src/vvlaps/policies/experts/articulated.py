@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
-from vvlaps.policies.experts.geometry import azimuth, obstacle_top, wrist_margin
+from vvlaps.policies.experts.geometry import obstacle_top, wrist_half_turn
 from vvlaps.policies.experts.grasps import closing_yaw, gripper_clearance
 from vvlaps.policies.experts.motion import (
     CLOSE,
@@ -286,12 +286,7 @@ class PushDrawer(Phased):
         handle = handle + np.array([-out[1], out[0], 0.0]) * self.offset
         yaw = float(np.arctan2(out[1], out[0])) + np.pi / 2  # fingers side by side along the bar
         if self.half_turn is None:
-            # The hand is symmetric under a half turn about its fingers: of the two yaws, the one that leaves the
-            # Panda's last joint more room. The other may lie through its limit from where the hand is (seen:
-            # libero_90 task 3, the hand stuck turned sideways 40 cm over the cabinet).
-            az = azimuth(scene, handle)
-            room = [max(wrist_margin(yaw + k * np.pi, az) for k in (t - 2, t, t + 2)) for t in (0, 1)]
-            self.half_turn = room[1] > room[0]
+            self.half_turn = wrist_half_turn(scene, handle, yaw)
         yaw += np.pi if self.half_turn else 0.0
         # Lean the hand back from the push: its body (2.4 cm above the fingertips, 3.5 cm either side of them
         # along the push) otherwise meets the drawer above before the drawer is shut (seen at q = -0.06).

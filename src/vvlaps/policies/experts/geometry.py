@@ -60,6 +60,15 @@ def wrist_margin(yaw: float, azimuth: float) -> float:
     return 2.9 - abs(0.8 - (yaw - azimuth))
 
 
+def wrist_half_turn(scene: Scene, point, yaw: float) -> bool:
+    """Whether a top-down hand at ``point`` should take ``yaw`` plus a half turn (the hand is symmetric under
+    one): the one that leaves the Panda's last joint more room. The other may lie through its limit from where
+    the hand is (seen: libero_90 task 3, the hand stuck turned sideways 40 cm over the cabinet)."""
+    az = azimuth(scene, point)
+    room = [max(wrist_margin(yaw + k * np.pi, az) for k in (t - 2, t, t + 2)) for t in (0, 1)]
+    return room[1] > room[0]
+
+
 def azimuth(scene: Scene, point) -> float:
     """Direction (rad) of ``point`` around the robot's base."""
     d = np.asarray(point, dtype=np.float64)[:2] - scene.robot_base[:2]

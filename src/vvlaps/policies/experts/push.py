@@ -7,6 +7,7 @@ current push direction; the hand re-positions (up, over, down) whenever it falls
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import ClassVar
@@ -14,6 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
+from vvlaps.policies.experts.geometry import wrist_half_turn
 from vvlaps.policies.experts.grasps import gripper_clearance
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, axis_rotation, xy_dist, yawed
 from vvlaps.sim.types import Scene
@@ -60,17 +62,23 @@ class PushNow:
 
 @dataclass
 class Push(Phased):
-    """Push ``obj`` until its origin is inside region ``target`` (a BDDL site), e.g. (On plate_1 <region>)."""
+    """Push ``obj`` until its origin is inside region ``target`` (a BDDL site), e.g. (On plate_1 <region>), or
+    within ``goal_tol`` of the point ``goal_fn`` gives at the first chunk (None there: nothing to push)."""
 
     phases: ClassVar[type[StrEnum]] = PushPhase
     obj: str = ""
     target: str = ""
+    goal_fn: Callable[[Scene], np.ndarray | None] | None = None
+    goal_tol: float = 0.006
     margin: float = 0.012  # aim this far inside the region's edges
     height: float = 0.002  # fingertip height above the object's bottom (a plate's rim slopes down to the table)
     lead: float = 0.012  # push target this far past the contact point (the hand presses, not touches)
     lean: float = 0.45  # rad the hand leans toward the push
     max_phase_chunks: int = 30
     waypoints: list[np.ndarray] = field(default_factory=list, init=False)  # planned at the first chunk
+    goal: np.ndarray | None = field(default=None, init=False)  # goal_fn's point
+    waypoints_start: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)  # the object's, planned
+    half_turn: bool | None = field(default=None, init=False)  # a push to a point: its yaw plus a half turn
     leg: int = field(default=0, init=False)
     turns: list[float] = field(default_factory=list, init=False)
 
@@ -78,12 +86,9 @@ class Push(Phased):
         lo, hi = scene.aabbs[self.obj]
         return 0.5 * float(np.max(hi[:2] - lo[:2]))
 
-    def _plan(self, scene: Scene) -> None:
-        """Goal point inside the region with most room; then the L-path (or straight line) that keeps the
-        object's disc furthest from everything else."""
-        start = scene.objects[self.obj].pos[:2].copy()
+    def _best_goal(self, scene: Scene, radius: float) -> np.ndarray:
+        """The point inside ``target`` with most room around the object's disc, the centre preferred."""
         site, half = scene.sites[self.target].pos[:2], scene.site_sizes[self.target][:2]
-        radius = self._radius(scene)
         best_goal, best_room = site.copy(), -np.inf
         for fx in np.linspace(-1, 1, 5):
             for fy in np.linspace(-1, 1, 5):
@@ -91,10 +96,25 @@ class Push(Phased):
                 room = min(disc_clearance(scene, g, radius, {self.obj}), 0.03) - 0.01 * float(np.hypot(fx, fy))
                 if room > best_room:
                     best_goal, best_room = g, room
-        paths = [[best_goal], [np.array([start[0], best_goal[1]]), best_goal]]
-        paths.append([np.array([best_goal[0], start[1]]), best_goal])
-        # doglegs: a short first push in any direction, then straight to the goal
-        paths += [[start + 0.08 * np.array([np.cos(a), np.sin(a)]), best_goal] for a in np.linspace(0, 2 * np.pi, 8, 0)]
+        return best_goal
+
+    def _plan(self, scene: Scene) -> None:
+        """Goal point inside the region with most room; then the L-path (or straight line) that keeps the
+        object's disc furthest from everything else."""
+        start = scene.objects[self.obj].pos[:2].copy()
+        self.waypoints_start = start
+        radius = self._radius(scene)
+        if self.goal is not None:  # a short push out of the way: straight (a dogleg alone is 8 cm)
+            best_goal = self.goal
+            paths = [[best_goal]]
+        else:
+            best_goal = self._best_goal(scene, radius)
+            paths = [[best_goal], [np.array([start[0], best_goal[1]]), best_goal]]
+            paths.append([np.array([best_goal[0], start[1]]), best_goal])
+            # doglegs: a short first push in any direction, then straight to the goal
+            paths += [
+                [start + 0.08 * np.array([np.cos(a), np.sin(a)]), best_goal] for a in np.linspace(0, 2 * np.pi, 8, 0)
+            ]
         z = float(scene.aabbs[self.obj][0][2]) + self.height + 0.013
 
         def path_room(path: list[np.ndarray]) -> tuple[float, list[float]]:
@@ -126,12 +146,21 @@ class Push(Phased):
 
     def _in_region(self, scene: Scene) -> bool:
         pos = scene.objects[self.obj].pos
+        if self.goal is not None:  # reached or passed, along the push (further out of the way is no harm)
+            start, goal = self.waypoints_start, self.goal
+            d = (goal - start) / (np.linalg.norm(goal - start) + 1e-9)
+            return float((pos[:2] - goal) @ d) > -self.goal_tol
         site, half = scene.sites[self.target].pos, scene.site_sizes[self.target]
         return bool(np.all(np.abs(pos[:2] - site[:2]) < half[:2] - 0.004))
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
         if not self.waypoints:
+            if self.goal_fn is not None:
+                self.goal = self.goal_fn(scene)
+                if self.goal is None:
+                    self.go(PushPhase.DONE)
+                    return None
             self._plan(scene)
         pos = scene.objects[self.obj].pos
         lo, _ = scene.aabbs[self.obj]
@@ -143,11 +172,18 @@ class Push(Phased):
             self.go(PushPhase.REACH)  # the path turns: go round to the other side
             goal = self.waypoints[self.leg]
         to_goal = goal - pos[:2]
-        direction = to_goal / (np.linalg.norm(to_goal) + 1e-9)
+        # A push to a point keeps its planned line: past the goal, the line to it turns round and so did the hand.
+        line = to_goal if self.goal is None else goal - self.waypoints_start
+        direction = line / (np.linalg.norm(line) + 1e-9)
         radius = self._radius(scene)
         contact = pos[:2] - direction * (radius + 0.012)  # fingertips just behind the object
         z = float(lo[2]) + self.height + 0.013  # grip site above the fingertips
-        mat = self._frame(direction, self.turns[min(self.leg, len(self.turns) - 1)])
+        turn = self.turns[min(self.leg, len(self.turns) - 1)]
+        if self.goal is not None and self.half_turn is None:
+            # the same hand a half turn about its fingers: pushing the bowl out from the wooden cabinet (+y), the
+            # other yaw drove the Panda's last joint to its limit and the arm wandered off over the cabinet
+            self.half_turn = wrist_half_turn(scene, contact, float(np.arctan2(direction[1], direction[0])) + turn)
+        mat = self._frame(direction, turn + (np.pi if self.half_turn else 0.0))
         return self.run_phases(PushNow(scene, pos, to_goal, direction, radius, contact, z, mat))
 
     def on_reach(self, now: PushNow) -> np.ndarray | None:

@@ -9,6 +9,7 @@ import numpy as np
 from vvlaps.policies.experts.articulated import OpenDrawer, PushDrawer, drawer_drop_point
 from vvlaps.policies.experts.basic import Settle
 from vvlaps.policies.experts.door import CloseDoor
+from vvlaps.policies.experts.drawer_drag import DragDrawer, clear_of_drawer
 from vvlaps.policies.experts.geometry import site_half_extents
 from vvlaps.policies.experts.grasps import BoxGrasp, MugGrasp, RimGrasp
 from vvlaps.policies.experts.handle_geometry import StagingPoint
@@ -131,8 +132,11 @@ def is_pushed(pred: tuple[str, ...]) -> bool:
     return pred[0] == "on" and "plate" in pred[1] and pred[2].endswith("_region")
 
 
-def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 0.0)) -> list[Skill]:
-    """The skills that make one BDDL goal predicate true (``place_offset``: see `PickPlaceParams`)."""
+def skills_for(
+    pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 0.0), drag_top: bool = False
+) -> list[Skill]:
+    """The skills that make one BDDL goal predicate true (``place_offset``: see `PickPlaceParams`; ``drag_top``:
+    put things into a top drawer by `drag_into_top_drawer`)."""
     kind = pred[0]
     if kind == "open" and is_drawer_region(pred[1]):
         fixture, joint = drawer_joint(pred[1])
@@ -144,25 +148,14 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
         return [CloseDoor(joint=door_joint(pred[1]))]
     if kind == "turnon":
         return [TurnKnob(joint=f"{pred[1]}_button", fixture=pred[1], goal_q=0.75)]
+    if kind == "in" and is_drawer_region(pred[2]) and drag_top and pred[2].endswith("_top_region"):
+        return drag_into_top_drawer(pred[1], pred[2], place_offset)
     if kind == "in" and is_drawer_region(pred[2]):
         # Open it only ~13 cm: fully open, the drawer's slab hangs over the bowl next to the cabinet and leaves the
         # 21 cm hand no way down to its rim (measured: ≤ 2 mm of room at q = -0.15, 7-15 mm at -0.13 to -0.12).
         fixture, joint = drawer_joint(pred[2])
-        obj, region = pred[1], pred[2]
-
-        def drop_point(scene: Scene) -> tuple[np.ndarray, float]:
-            return drawer_drop_point(scene, region, joint, obj)
-
-        def front_edge(scene: Scene) -> np.ndarray:
-            out = scene.joint_axes[joint]
-            return np.array([-out[1], out[0], 0.0])
-
-        place = pick_place(
-            obj, region, "in", drop_point, release_on_stall=False, place_clearance=0.006, place_offset=place_offset
-        )
-        if not (is_bowl(obj) or "mug" in obj):  # a rim grasp is radial: any side of a round object will do
-            place.closing_along = front_edge
-        return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True), place]
+        open_it = OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.13, only_if_closed=True)
+        return [open_it, drawer_place(pred[1], pred[2], joint, place_offset)]
     if kind == "in" and "microwave" in pred[2] and "mug" in pred[1]:  # in through the side, by the handle
         obj, region, fixture = pred[1], pred[2], fixture_of(pred[2])
         door = door_joint(fixture)
@@ -180,11 +173,45 @@ def skills_for(pred: tuple[str, ...], place_offset: tuple[float, float] = (0.0, 
     raise ValueError(f"no skill for {pred}")
 
 
+def drawer_place(obj: str, region: str, joint: str, place_offset: tuple[float, float]) -> PickPlace:
+    """Pick ``obj`` and let it down into the open drawer of ``region`` (`drawer_drop_point`)."""
+
+    def drop_point(scene: Scene) -> tuple[np.ndarray, float]:
+        return drawer_drop_point(scene, region, joint, obj)
+
+    def front_edge(scene: Scene) -> np.ndarray:
+        out = scene.joint_axes[joint]
+        return np.array([-out[1], out[0], 0.0])
+
+    place = pick_place(
+        obj, region, "in", drop_point, release_on_stall=False, place_clearance=0.006, place_offset=place_offset
+    )
+    if not (is_bowl(obj) or "mug" in obj):  # a rim grasp is radial: any side of a round object will do
+        place.closing_along = front_edge
+    return place
+
+
+def drag_into_top_drawer(obj: str, region: str, place_offset: tuple[float, float]) -> list[Skill]:
+    """``obj`` into a top drawer: pushed out from under where the open drawer will stand (if it stands there),
+    the drawer dragged open by its bar's top (`DragDrawer`), then picked and placed as `skills_for` does.
+    libero_goal task 3 (the bowl beside the wooden cabinet): 24/50 with the grasp-and-pull and no push
+    (`results/experts/`); the numbers with this plan are in `docs/design.md`."""
+    _, joint = drawer_joint(region)
+    goal_q = -0.13  # as the grasp version: fully open, the slab hangs over the bowl
+    # Fingertips 2.2 cm up the bowl's wall (seeded resets 0-30): 3 cm up tipped it or sent it sideways, and the rim
+    # grasp then met the slab or the bowl (4 of 20); 1.5 cm up the hand came down on the rim and shoved it.
+    clear = Push(obj=obj, goal_fn=clear_of_drawer(joint, obj, goal_q), height=0.022, max_retries=2)
+    drag = DragDrawer(joint=joint, goal_q=goal_q, only_if_closed=True)
+    return [clear, drag, drawer_place(obj, region, joint, place_offset)]
+
+
 def plan_goal(task: TaskSpec) -> list[Skill]:
-    """libero_goal: one scene, ten goals; each predicate maps to a skill."""
+    """libero_goal: one scene, ten goals; each predicate maps to a skill. Its wooden cabinet's top drawer is
+    dragged open (`drag_into_top_drawer`); libero_10's and libero_90's drawers keep the handle grasp, which is
+    what their tables were measured with."""
     skills: list[Skill] = [Settle()]
     for pred in task.problem.goal:
-        skills.extend(skills_for(pred))
+        skills.extend(skills_for(pred, drag_top=True))
     return skills
 
 

@@ -1,0 +1,169 @@
+"""Open a top drawer by a friction drag, and push what its open slab would hang over out of the way first.
+
+`OpenDrawer` grasps the handle bar horizontally: the hand turns a quarter turn there and back, ~34 chunks of
+libero_goal's 75 (task 3, seeded resets 0-19). A top drawer has nothing above its bar, so the closed fingertips
+can come down on the bar's top, press, and pull the drawer out by friction, with the hand top-down all along:
+~19 chunks (same resets; the drawer follows the hand, q -0.127 for -0.13). The chunks saved pay for `clear_of_drawer`'s
+push, which the grasp version had no time for (successes took 256-292 of the 300 steps).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import ClassVar
+
+import numpy as np
+
+from vvlaps.policies.experts.basic import Phased
+from vvlaps.policies.experts.geometry import wrist_half_turn
+from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, xy_dist, yawed
+from vvlaps.sim.types import Scene
+
+
+class DragPhase(StrEnum):
+    """`DragDrawer`'s phases, in the order one chunk may pass through them."""
+
+    REACH = "reach"  # fly over the bar, a little out from it
+    LOWER = "lower"  # the closed fingertips down onto the bar's top
+    PULL = "pull"  # press and pull along the opening direction
+    RETREAT = "retreat"  # open enough: straight up (the drawer coasts ~3 mm more)
+    BACK_OFF = "back_off"  # (a retry: the same, then reach again)
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class DragNow:
+    """What `DragDrawer` reads from one chunk's scene."""
+
+    scene: Scene
+    q: float
+    bar: np.ndarray  # centre of the handle bar
+    top: float  # height of the bar's top
+    out: np.ndarray  # horizontal unit vector the drawer opens along
+    mat: np.ndarray
+
+
+@dataclass
+class DragDrawer(Phased):
+    """Drag a drawer open by its handle bar's top with the closed, top-down hand until q passes ``goal_q``.
+
+    Only for a drawer with free space above its bar (a top drawer): below another drawer's bar the hand cannot
+    come down (libero_90 task 6, `docs/design.md`). ``direction`` is the sign of q when opening.
+    """
+
+    phases: ClassVar[type[StrEnum]] = DragPhase
+    joint: str = ""
+    goal_q: float = -0.13
+    direction: float = -1.0
+    press: float = 0.02  # pull target this far below the bar's top: the OSC then presses with a few newtons
+    lead: float = 0.03  # ... and this far ahead of the bar along the opening, less near the goal
+    coast: float = 0.01  # stop pulling this short of the goal: the drawer coasts on (0.004: -0.154 for -0.13)
+    only_if_closed: bool = False  # skip when it is already open enough (a prerequisite, not the goal)
+    max_phase_chunks: int = 40
+    half_turn: bool | None = field(default=None, init=False)  # the drag yaw plus a half turn (chosen once)
+
+    def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
+        self.tick()
+        q = scene.joints[self.joint]
+        opened = (q - self.goal_q) * self.direction
+        if self.only_if_closed and self.phase == DragPhase.REACH and self.retries == 0 and opened >= 0:
+            self.go(DragPhase.DONE)
+            return None
+        axis = scene.joint_axes[self.joint] * self.direction
+        out = np.array([axis[0], axis[1], 0.0]) / (np.linalg.norm(axis[:2]) + 1e-9)  # the way it opens
+        parts = scene.joint_parts[self.joint]
+        i = int(np.argmax(parts.mean(axis=1) @ out))
+        bar, top = parts[i].mean(axis=0), float(parts[i][1][2])
+        yaw = float(np.arctan2(out[1], out[0])) + np.pi / 2  # the fingers side by side across the bar
+        if self.half_turn is None:
+            self.half_turn = wrist_half_turn(scene, bar, yaw)
+        mat = yawed(TOP_DOWN, yaw + (np.pi if self.half_turn else 0.0))
+        if opened >= -self.coast and self.phase in (DragPhase.REACH, DragPhase.LOWER, DragPhase.PULL):
+            self.go(DragPhase.RETREAT)
+        return self.run_phases(DragNow(scene, q, bar, top, out, mat))
+
+    def on_reach(self, now: DragNow) -> np.ndarray | None:
+        eef, above = now.scene.eef_pos, np.array([now.bar[0], now.bar[1], now.top + 0.05]) + now.out * 0.05
+        if xy_dist(eef, above) < 0.015 and eef[2] > now.top + 0.03:
+            self.go(DragPhase.LOWER)
+            return None
+        # up first, then over: from low beside the drawer (after a push) the fingers came in under the bar's top
+        # and pulled at its front face (seen: q stuck at 0)
+        z = max(eef[2], above[2]) if xy_dist(eef, above) > 0.05 else above[2]
+        xy = above[:2] if eef[2] > now.top + 0.02 else eef[:2]
+        return self.move(now.scene, [xy[0], xy[1], z], CLOSE, now.mat, fine=False)
+
+    def on_lower(self, now: DragNow) -> np.ndarray | None:
+        z, over = now.scene.eef_pos[2], xy_dist(now.scene.eef_pos, now.bar) < 0.012
+        # on the bar (the grip site ~1 cm above the fingertips), or stopped a little higher after a while
+        if over and (z < now.top + 0.016 or (self.chunks_in_phase > 4 and z < now.top + 0.03)):
+            self.go(DragPhase.PULL)
+            return None
+        return self.move(now.scene, [now.bar[0], now.bar[1], now.top + 0.005], CLOSE, now.mat, speed=0.5)
+
+    def on_pull(self, now: DragNow) -> np.ndarray | None:
+        eef = now.scene.eef_pos
+        if eef[2] > now.top + 0.035 or xy_dist(eef, now.bar) > 0.04:  # slipped off the bar
+            self.retry()
+            return None
+        self.chunks_in_phase = min(self.chunks_in_phase, 5)  # progress is measured by q, not time
+        t = now.bar + now.out * float(np.clip(abs(self.goal_q - now.q), 0.008, self.lead))
+        return self.move(now.scene, [t[0], t[1], now.top - self.press], CLOSE, now.mat, fine=False)
+
+    def on_retreat(self, now: DragNow) -> np.ndarray | None:
+        eef = now.scene.eef_pos
+        if eef[2] > now.top + 0.08:
+            self.go(DragPhase.DONE if self.phase == DragPhase.RETREAT else DragPhase.REACH)
+            return None
+        return self.move(now.scene, [eef[0], eef[1], now.top + 0.10], CLOSE, now.mat, fine=False)
+
+    on_back_off = on_retreat  # then reach again
+
+    def idle(self, now: DragNow) -> np.ndarray:
+        return self.move(now.scene, now.scene.eef_pos, CLOSE, now.mat, fine=False)
+
+
+def clear_of_drawer(
+    joint: str, obj: str, goal_q: float, direction: float = -1.0, margin: float = 0.01, least: float = 0.005
+) -> Callable[[Scene], np.ndarray | None]:
+    """A `Push` goal: where ``obj`` must stand so that the drawer, opened to ``goal_q``, does not hang over it.
+
+    The drawer's parts whose extent across the opening overlaps the object's are moved out to ``goal_q``; the
+    object goes out along the opening until its near edge is ``margin`` beyond their front. None: the slab
+    reaches less than ``least`` over the object's edge (a push costs ~10 chunks).
+    Measured on libero_goal task 3 (the bowl beside the wooden cabinet): the rim grasp came down with the bowl's
+    edge up to ~0.3 cm under the open slab's front, and met the slab from 1.7 cm under it.
+    """
+
+    def goal(scene: Scene) -> np.ndarray | None:
+        axis = scene.joint_axes[joint]
+        out = axis * direction
+        out = np.array([out[0], out[1]]) / (np.linalg.norm(out[:2]) + 1e-9)
+        across = np.array([-out[1], out[0]])
+        shift = axis * (goal_q - scene.joints[joint])
+        lo, hi = scene.aabbs[obj]
+        obj_xy = _corners(lo, hi)
+        o_along, o_across = obj_xy @ out, obj_xy @ across
+        front = -np.inf
+        for part_lo, part_hi in scene.joint_parts[joint]:
+            xy = _corners(part_lo + shift, part_hi + shift)
+            p_across = xy @ across
+            if p_across.max() > o_across.min() and p_across.min() < o_across.max():
+                front = max(front, float((xy @ out).max()))
+        under = front - float(o_along.min())  # how far the slab will reach over the object's edge
+        if not np.isfinite(under) or under < least:
+            return None
+        return scene.objects[obj].pos[:2] + out * (under + margin)
+
+    return goal
+
+
+def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The four horizontal corners, [4, 2], of a world box."""
+    return np.array([[lo[0], lo[1]], [lo[0], hi[1]], [hi[0], lo[1]], [hi[0], hi[1]]])
+
+
+__all__ = ["DragDrawer", "DragPhase", "clear_of_drawer"]
