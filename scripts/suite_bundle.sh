@@ -72,8 +72,13 @@ above=0
 for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
   val="$reports/val_$s.json"
   if [ ! -f "$val" ]; then
-    timed training vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" --stop-after "$EVERY" \
-      --checkpoint-every "$EVERY" --seed 0 --threads 2 ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
+    # Up to step s, from wherever the run stands: stopped during a validation, the run is at s already, and
+    # another --stop-after EVERY would have trained on to s + EVERY and validated that as s.
+    at=$(python -c "import json,sys; print(json.load(open(sys.argv[1]))['step'])" "$run/train/train_state.json" \
+      2>/dev/null || echo 0)
+    ((at >= s)) || timed training vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" \
+      --stop-after $((s - at)) --checkpoint-every "$EVERY" --seed 0 --threads 2 \
+      ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
     timed validation vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
   fi
