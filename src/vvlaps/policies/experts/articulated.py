@@ -44,11 +44,23 @@ def handle_frame(out: np.ndarray) -> np.ndarray:
     return axis_rotation(axis, np.pi / 2) @ yawed(TOP_DOWN, yaw)
 
 
-def outermost_part(scene: Scene, joint: str, out: np.ndarray) -> np.ndarray:
-    """Centre, float64[3], of the joint-moved geom that sticks out furthest along ``out`` (a drawer's handle)."""
+def opening_direction(scene: Scene, joint: str, direction: float = -1.0) -> np.ndarray:
+    """Horizontal unit vector, float64[3], along which the drawer of ``joint`` opens: it moves along axis * q,
+    and q goes ``direction`` when opening (LIBERO's cabinets: negative)."""
+    axis = scene.joint_axes[joint] * direction
+    return np.array([axis[0], axis[1], 0.0]) / (np.linalg.norm(axis[:2]) + 1e-9)
+
+
+def outermost_box(scene: Scene, joint: str, out: np.ndarray) -> np.ndarray:
+    """World AABB, float64[2, 3], of the joint-moved geom that sticks out furthest along ``out`` (a drawer's
+    handle)."""
     parts = scene.joint_parts[joint]
-    centers = parts.mean(axis=1)
-    return centers[int(np.argmax(centers @ out))]
+    return parts[int(np.argmax(parts.mean(axis=1) @ out))]
+
+
+def outermost_part(scene: Scene, joint: str, out: np.ndarray) -> np.ndarray:
+    """Centre, float64[3], of `outermost_box`."""
+    return outermost_box(scene, joint, out).mean(axis=0)
 
 
 class DrawerPhase(StrEnum):
@@ -103,9 +115,7 @@ class OpenDrawer(Phased):
     last_q: float | None = field(default=None, init=False)
 
     def _geometry(self, scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        axis = scene.joint_axes[self.joint]
-        out = axis * self.direction  # the drawer moves along axis * q, and q goes `direction` when opening
-        out = np.array([out[0], out[1], 0.0]) / (np.linalg.norm(out[:2]) + 1e-9)
+        out = opening_direction(scene, self.joint, self.direction)
         handle = outermost_part(scene, self.joint, out)
         if self.roll is None:
             # The hand's long side runs along the closing direction, ±0.105 m: held vertically at the middle
@@ -277,9 +287,7 @@ class PushDrawer(Phased):
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
         q = scene.joints[self.joint]
-        axis = scene.joint_axes[self.joint]
-        out = -axis * self.direction
-        out = np.array([out[0], out[1], 0.0]) / (np.linalg.norm(out[:2]) + 1e-9)  # the way the drawer opens
+        out = opening_direction(scene, self.joint, -self.direction)  # (`direction`: q's sign when closing)
         handle = outermost_part(scene, self.joint, out)
         if self.offset is None:
             self.offset = self._clear_offset(scene, handle, out)
@@ -354,8 +362,7 @@ def drawer_drop_point(
 
     center = scene.sites[region].pos
     half = site_half_extents(scene, region)
-    axis = scene.joint_axes[joint] * direction
-    out = np.array([axis[0], axis[1], 0.0]) / (np.linalg.norm(axis[:2]) + 1e-9)
+    out = opening_direction(scene, joint, direction)
     lo_obj, hi_obj = scene.aabbs[obj]
     radius = 0.5 * float(np.max(hi_obj[:2] - lo_obj[:2]))
     top = center[2] + half[2]
@@ -383,5 +390,7 @@ __all__ = [
     "ShutPhase",
     "drawer_drop_point",
     "handle_frame",
+    "opening_direction",
+    "outermost_box",
     "outermost_part",
 ]

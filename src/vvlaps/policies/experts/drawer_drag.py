@@ -16,6 +16,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from vvlaps.policies.experts.articulated import opening_direction, outermost_box
 from vvlaps.policies.experts.basic import Phased
 from vvlaps.policies.experts.geometry import wrist_half_turn
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, xy_dist, yawed
@@ -72,11 +73,9 @@ class DragDrawer(Phased):
         if self.only_if_closed and self.phase == DragPhase.REACH and self.retries == 0 and opened >= 0:
             self.go(DragPhase.DONE)
             return None
-        axis = scene.joint_axes[self.joint] * self.direction
-        out = np.array([axis[0], axis[1], 0.0]) / (np.linalg.norm(axis[:2]) + 1e-9)  # the way it opens
-        parts = scene.joint_parts[self.joint]
-        i = int(np.argmax(parts.mean(axis=1) @ out))
-        bar, top = parts[i].mean(axis=0), float(parts[i][1][2])
+        out = opening_direction(scene, self.joint, self.direction)
+        box = outermost_box(scene, self.joint, out)
+        bar, top = box.mean(axis=0), float(box[1][2])
         yaw = float(np.arctan2(out[1], out[0])) + np.pi / 2  # the fingers side by side across the bar
         if self.half_turn is None:
             self.half_turn = wrist_half_turn(scene, bar, yaw)
@@ -139,11 +138,9 @@ def clear_of_drawer(
     """
 
     def goal(scene: Scene) -> np.ndarray | None:
-        axis = scene.joint_axes[joint]
-        out = axis * direction
-        out = np.array([out[0], out[1]]) / (np.linalg.norm(out[:2]) + 1e-9)
+        out = opening_direction(scene, joint, direction)[:2]
         across = np.array([-out[1], out[0]])
-        shift = axis * (goal_q - scene.joints[joint])
+        shift = scene.joint_axes[joint] * (goal_q - scene.joints[joint])
         lo, hi = scene.aabbs[obj]
         obj_xy = _corners(lo, hi)
         o_along, o_across = obj_xy @ out, obj_xy @ across

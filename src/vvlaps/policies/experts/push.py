@@ -77,7 +77,7 @@ class Push(Phased):
     max_phase_chunks: int = 30
     waypoints: list[np.ndarray] = field(default_factory=list, init=False)  # planned at the first chunk
     goal: np.ndarray | None = field(default=None, init=False)  # goal_fn's point
-    waypoints_start: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False)  # the object's, planned
+    line: np.ndarray | None = field(default=None, init=False)  # ... and the unit vector to it, planned
     half_turn: bool | None = field(default=None, init=False)  # a push to a point: its yaw plus a half turn
     leg: int = field(default=0, init=False)
     turns: list[float] = field(default_factory=list, init=False)
@@ -102,11 +102,11 @@ class Push(Phased):
         """Goal point inside the region with most room; then the L-path (or straight line) that keeps the
         object's disc furthest from everything else."""
         start = scene.objects[self.obj].pos[:2].copy()
-        self.waypoints_start = start
         radius = self._radius(scene)
         if self.goal is not None:  # a short push out of the way: straight (a dogleg alone is 8 cm)
             best_goal = self.goal
             paths = [[best_goal]]
+            self.line = (best_goal - start) / (np.linalg.norm(best_goal - start) + 1e-9)
         else:
             best_goal = self._best_goal(scene, radius)
             paths = [[best_goal], [np.array([start[0], best_goal[1]]), best_goal]]
@@ -147,9 +147,7 @@ class Push(Phased):
     def _in_region(self, scene: Scene) -> bool:
         pos = scene.objects[self.obj].pos
         if self.goal is not None:  # reached or passed, along the push (further out of the way is no harm)
-            start, goal = self.waypoints_start, self.goal
-            d = (goal - start) / (np.linalg.norm(goal - start) + 1e-9)
-            return float((pos[:2] - goal) @ d) > -self.goal_tol
+            return float((pos[:2] - self.goal) @ self.line) > -self.goal_tol
         site, half = scene.sites[self.target].pos, scene.site_sizes[self.target]
         return bool(np.all(np.abs(pos[:2] - site[:2]) < half[:2] - 0.004))
 
@@ -173,8 +171,7 @@ class Push(Phased):
             goal = self.waypoints[self.leg]
         to_goal = goal - pos[:2]
         # A push to a point keeps its planned line: past the goal, the line to it turns round and so did the hand.
-        line = to_goal if self.goal is None else goal - self.waypoints_start
-        direction = line / (np.linalg.norm(line) + 1e-9)
+        direction = to_goal / (np.linalg.norm(to_goal) + 1e-9) if self.line is None else self.line
         radius = self._radius(scene)
         contact = pos[:2] - direction * (radius + 0.012)  # fingertips just behind the object
         z = float(lo[2]) + self.height + 0.013  # grip site above the fingertips
