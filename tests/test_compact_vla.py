@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from vvlaps.data.demos import generate_demos
+from vvlaps.errors import ConfigError
 from vvlaps.policies import Policy
 from vvlaps.policies.compact import CheckpointError, CompactConfig, CompactPolicy, TrainConfig, load_checkpoint
 from vvlaps.policies.compact.train import train_policy
@@ -150,3 +151,44 @@ def test_random_shift_is_replicate_pad_and_crop():
     ref = torch.stack([padded[i, :, dy[i] : dy[i] + 20, dx[i] : dx[i] + 20] for i in range(6)]).reshape(x.shape)
     assert torch.equal(shifted.float(), ref)
     assert not torch.equal(shifted, x)
+
+
+def test_whitening_separates_near_duplicate_instructions():
+    """libero_spatial's instructions differ by a word ("on" / "next to" the ramekin): the sentence model puts
+    such pairs at cosine 0.995. Whitened within the instructions' span they are told apart as well as the rest,
+    nearly; an instruction outside the span keeps only its projection on it."""
+    from vvlaps.policies.compact import text
+    from vvlaps.sim.suites import suite_instructions
+
+    raw = text.encode(suite_instructions("libero_spatial"))
+
+    def closest_over_median(e: np.ndarray) -> float:
+        d = np.linalg.norm(e[:, None] - e[None], axis=-1)[np.triu_indices(len(e), 1)]
+        return float(d.min() / np.median(d))
+
+    mean, matrix = text.whitening(raw)
+    white = (raw - mean) @ matrix
+    assert closest_over_median(raw) < 0.2  # the control: raw, the closest pair is 15 % of the median distance
+    assert closest_over_median(white) > 0.4
+    assert np.sqrt((white**2).sum(1).mean()) == pytest.approx(1.0, rel=1e-4)  # the raw embeddings' scale
+    outside = np.linalg.svd((raw - mean).T, full_matrices=True)[0][:, -1]  # orthogonal to every training direction
+    assert np.abs(outside @ matrix).max() < 1e-5
+    _, single = text.whitening(raw[:1])
+    assert not single.any()  # one instruction: nothing to tell apart
+
+
+@pytest.mark.sim
+def test_whitening_is_saved_and_old_configs_read_as_raw(tiny_data, tmp_path):
+    from vvlaps.policies.compact import text
+
+    train_policy([str(tiny_data)], tmp_path / "ck", TINY, _cfg(2), progress=False)
+    ckpt = load_checkpoint(tmp_path / "ck")
+    mean, matrix = text.whitening(ckpt.text_embeddings)
+    np.testing.assert_allclose(ckpt.model.text_whiten.numpy(), matrix, atol=1e-6)
+    np.testing.assert_allclose(ckpt.model.text_mean.numpy(), mean, atol=1e-7)
+    assert np.linalg.matrix_rank(matrix, tol=1e-4) == 1  # two instructions, one direction between them
+    meta = CompactConfig().to_json()
+    del meta["text_norm"]
+    assert CompactConfig.from_json(meta).text_norm == "none"  # checkpoints from before the field
+    with pytest.raises(ConfigError, match="unknown text_norm"):
+        CompactConfig(text_norm="pca")

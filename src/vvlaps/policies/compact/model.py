@@ -57,6 +57,9 @@ class CompactVLA(nn.Module):
     """Inputs: images [B, n_cams, 3, S, S] (float, 0-255), proprio [B, P] (normalised), text [B, text_dim].
 
     Outputs: arm actions [B, H, 6] (normalised), gripper logits [B, H], readout [B, readout_dim].
+    With ``text_norm="whiten"`` the instruction embedding first goes through a fixed affine map (buffers
+    ``text_mean``, ``text_whiten``, saved with the weights) that `set_text_whitening` sets from the training
+    instructions; until then it is the identity.
     """
 
     def __init__(self, cfg: CompactConfig) -> None:
@@ -80,9 +83,21 @@ class CompactVLA(nn.Module):
         self.head = nn.Sequential(
             nn.Linear(cfg.readout_dim, cfg.head_hidden), nn.GELU(), nn.Linear(cfg.head_hidden, out)
         )
+        if cfg.text_norm == "whiten":
+            self.register_buffer("text_mean", torch.zeros(cfg.text_dim))
+            self.register_buffer("text_whiten", torch.eye(cfg.text_dim))
+
+    def set_text_whitening(self, mean: torch.Tensor, matrix: torch.Tensor) -> None:
+        """The instruction map `text.whitening` computed from the training instructions (before training)."""
+        if self.cfg.text_norm != "whiten":
+            raise ValueError("this model feeds the raw instruction embeddings (text_norm='none')")
+        self.text_mean.copy_(mean)
+        self.text_whiten.copy_(matrix)
 
     def forward(self, images: torch.Tensor, proprio: torch.Tensor, text: torch.Tensor):
         b = images.shape[0]
+        if self.cfg.text_norm == "whiten":
+            text = (text - self.text_mean) @ self.text_whiten
         tokens = [
             (self.text_proj(text) + self.type_emb[0])[:, None],
             (self.proprio_proj(proprio) + self.type_emb[1])[:, None],

@@ -19,6 +19,11 @@ from vvlaps.io import atomic_path
 
 MODEL_NAME = "all-MiniLM-L6-v2"
 DIM = 384
+# Whitening's ridge, as a fraction of the mean variance along the training instructions' directions. At 0 every pair
+# of training instructions ends up equally far apart, however alike their words; 0.1 keeps some of the sentence
+# model's geometry: libero_spatial's closest pair (cosine 0.995) goes from 1/6.7 of the median pairwise distance to
+# 1/2, libero_goal's from 1/1.7 to 1/1.1.
+WHITENING_SHRINKAGE = 0.1
 
 
 def _cache_path(text: str) -> Path:
@@ -60,3 +65,26 @@ def encode(texts: Sequence[str], known: dict[str, np.ndarray] | None = None) -> 
             with atomic_path(path) as tmp:
                 np.save(tmp, e.astype(np.float32))
     return out
+
+
+def whitening(embeddings: np.ndarray, shrinkage: float = WHITENING_SHRINKAGE) -> tuple[np.ndarray, np.ndarray]:
+    """(mean float32[D], matrix float32[D, D]): ``(e - mean) @ matrix`` centres an embedding and whitens it within
+    the span of the training instructions ``embeddings`` [N, D] (one row per instruction, not per frame).
+
+    Directions the training instructions do not span map to 0: an unseen instruction becomes its projection on the
+    known ones, never a vector larger than theirs. The matrix is scaled so that the training instructions' whitened
+    embeddings have a root-mean-square norm of 1, the raw embeddings' norm, so the network's input scale is kept.
+    With fewer than two distinct instructions there is nothing to tell apart: the matrix is 0.
+    """
+    e = np.asarray(embeddings, dtype=np.float64)
+    mean = e.mean(0)
+    centred = e - mean
+    u, s, _ = np.linalg.svd(centred.T, full_matrices=False)
+    var = s**2 / len(e)
+    keep = var > 1e-9 * max(float(var.max(initial=0.0)), 1e-30)
+    matrix = np.zeros((e.shape[1], e.shape[1]))
+    if keep.any():
+        u, var = u[:, keep], var[keep]
+        matrix = (u / np.sqrt(var + shrinkage * var.mean())) @ u.T
+        matrix /= np.sqrt(((centred @ matrix) ** 2).sum(1).mean())
+    return mean.astype(np.float32), matrix.astype(np.float32)

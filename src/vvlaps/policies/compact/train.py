@@ -109,10 +109,12 @@ def train_policy(
             raise ConfigError(f"{out} holds a run with another architecture", "choose a new --out")
         model, norm = ckpt.model.train(), ckpt.normalizer
         start = int(state["step"])
-    else:
+    else:  # built before the text encoder runs: loading it (on a cache miss) draws from torch's generator
         model, norm, start = CompactVLA(model_cfg).train(), data.normalizer(), 0
     emb = text_encoder.encode(data.instructions)
     texts = torch.from_numpy(emb)
+    if state is None and model_cfg.text_norm == "whiten":
+        model.set_text_whitening(*map(torch.from_numpy, text_encoder.whitening(emb)))
     decay = [p for n, p in model.named_parameters() if p.ndim >= 2 and "pos" not in n]
     no_decay = [p for n, p in model.named_parameters() if p.ndim < 2 or "pos" in n]
     opt = torch.optim.AdamW(
