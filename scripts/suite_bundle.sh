@@ -14,6 +14,7 @@
 # bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the folder name of the
 # training run, the reports and the build (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never
 # resumes or reuses another's: the bundle lands in OUT/builds/TAG/compact_NAME),
+# TEXT_NORM the compact VLA's instruction map (whiten; none: the raw embeddings, as the bundles built before 9015bb8),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
 # are tried for them, the policy never sees their instructions, its validations run them with
@@ -27,7 +28,7 @@
 set -euo pipefail
 SUITE=$1
 TARGET=$2
-given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS TASKS UNSEEN; do
+given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS TEXT_NORM TASKS UNSEEN; do
   [ -z "${!v:-}" ] || printf '%s=%s ' "$v" "${!v}"; done)  # (the model card's rebuild line)
 OUT=${OUT:-build/assets}
 PER_TASK=${PER_TASK:-50}
@@ -37,6 +38,7 @@ VAL=${VAL:-5}
 VALUE_EPISODES=${VALUE_EPISODES:-6}
 name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
+TEXT_NORM=${TEXT_NORM:-whiten}
 TASKS=${TASKS:-}
 tasks=(${TASKS:+--tasks "$TASKS"})
 unseen=(${UNSEEN:+--allow-suite-mismatch})  # the validations' checkpoints do not list them
@@ -77,7 +79,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
     at=$(python -c "import json,sys; print(json.load(open(sys.argv[1]))['step'])" "$run/train/train_state.json" \
       2>/dev/null || echo 0)
     ((at >= s)) || timed training vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" \
-      --stop-after $((s - at)) --checkpoint-every "$EVERY" --seed 0 --threads 2 \
+      --stop-after $((s - at)) --checkpoint-every "$EVERY" --seed 0 --threads 2 --text-norm "$TEXT_NORM" \
       ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
     timed validation vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
