@@ -100,7 +100,7 @@ def test_generation_resumes_from_its_shards(tmp_path):
     parts = tmp_path / "d.hdf5.parts"
     kw = {"workers": 1, "progress": False, "image_size": 32}
     generate_demos("libero_object", [6], per_task=1, out=out, keep_parts=True, **kw)
-    (first,) = parts.iterdir()
+    (first,) = parts.glob("*.npz")
     stamp = first.stat().st_mtime_ns
     generate_demos("libero_object", [6], per_task=2, out=out, keep_parts=True, **kw)  # as after a crash
     shards = sorted(parts.glob("*.npz"))
@@ -118,3 +118,29 @@ def test_bad_demo_files(tmp_path):
     (tmp_path / "junk.hdf5").write_bytes(b"not hdf5")
     with pytest.raises(ConfigError, match="not a readable hdf5 file"):
         DemoFile(tmp_path / "junk.hdf5")
+
+
+@pytest.mark.sim
+def test_dart_labels_are_the_noise_free_actions_of_the_noisy_run(tmp_path):
+    """--labels clean executes the noisy expert (the same states as --labels executed, bit for bit) but records
+    its noise-free actions: a chunk's four rows are then one action, as the script gives them, where the executed
+    rows each carry their own noise."""
+    kw = {"per_task": 1, "workers": 1, "progress": False, "image_size": 32, "noise": 0.3}
+    generate_demos("libero_object", [0], out=tmp_path / "noisy.hdf5", **kw)
+    generate_demos("libero_object", [0], out=tmp_path / "dart.hdf5", labels="clean", **kw)
+    with DemoFile(tmp_path / "noisy.hdf5") as f:
+        noisy = f.load(f.refs()[0].key)
+        assert f.attrs["action_labels"] == "executed"
+    with DemoFile(tmp_path / "dart.hdf5") as f:
+        dart = f.load(f.refs()[0].key)
+        assert f.attrs["action_labels"] == "clean"
+    np.testing.assert_array_equal(dart.states, noisy.states)  # the same noisy episode
+    arm = lambda a: a[: len(a) // 4 * 4, :6].reshape(-1, 4, 6)  # noqa: E731  (per chunk)
+    assert np.all(arm(dart.actions) == arm(dart.actions)[:, :1])
+    assert not np.all(arm(noisy.actions) == arm(noisy.actions)[:, :1])
+    assert np.abs(dart.actions[:, :6] - noisy.actions[:, :6]).mean() > 0.1
+    with pytest.raises(ConfigError, match="give it a --noise > 0"):
+        generate_demos("libero_object", [0], out=tmp_path / "x.hdf5", labels="clean", **{**kw, "noise": 0.0})
+    generate_demos("libero_object", [0], out=tmp_path / "y.hdf5", keep_parts=True, **kw)  # (a crashed run's shards)
+    with pytest.raises(ConfigError, match=r"recorded with other settings \(labels executed -> clean\)"):
+        generate_demos("libero_object", [0], out=tmp_path / "y.hdf5", labels="clean", **kw)

@@ -25,6 +25,7 @@ def _cmd_demos_generate(args: argparse.Namespace) -> int:
         workers=args.workers,
         image_size=args.image_size,
         noise=args.noise,
+        labels=args.labels,
         keep_parts=args.keep_parts,
     )
     short = {t: c for t, c in counts.items() if c < args.per_task}
@@ -148,6 +149,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument("--image-size", type=positive_int, default=128)
     g.add_argument("--noise", type=nonneg_float, default=0.0, help="std of Gaussian noise on the expert's actions")
+    g.add_argument(
+        "--labels",
+        default="executed",
+        choices=["executed", "clean"],
+        help="the actions recorded: those executed, or (clean, with --noise) the expert's noise-free action from "
+        "each state the noisy ones reached (DART: data of recovering from drift)",
+    )
     g.add_argument("--seed", type=nonneg_int, default=0, help="base seed of the random resets")
     g.add_argument("--workers", type=positive_int, default=2)
     g.add_argument("--keep-parts", action="store_true", help="keep the per-episode shards after merging")

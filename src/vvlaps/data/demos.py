@@ -40,6 +40,13 @@ class DemoJob:
     render: str = "fast"
     image_size: int = 128
     noise: float = 0.0
+    labels: str = "executed"  # or "clean": the action recorded is the expert's without the noise (DART)
+
+
+# What a demonstration's `actions` hold: the actions executed (LIBERO's convention), or with ``--noise`` the expert's
+# noise-free action from each state the noisy ones led to. That is DART (Laskey et al., 2017, "DART: Noise Injection
+# for Robust Imitation Learning"): the states a policy drifts into, each labelled with the way back.
+ACTION_LABELS = ("executed", "clean")
 
 
 def shard_name(task_id: int, seed: int) -> str:
@@ -54,8 +61,13 @@ def record_demo(job: DemoJob) -> bool:
     cams = (CameraSpec(AGENTVIEW, job.image_size, job.image_size), CameraSpec(WRIST, job.image_size, job.image_size))
     expert = ScriptedExpert(sim.task, action_noise=job.noise, seed=job.seed)
     rec: dict[str, list] = {k: [] for k in (*OBS_KEYS, "actions", "states")}
+    step = 0  # within the episode: which row of the chunk is being executed
 
     def record(obs, action: np.ndarray) -> None:  # before each control step: what the expert saw, what it did
+        nonlocal step
+        if job.labels == "clean":
+            action = expert.clean_chunk[step % expert.chunk_len]
+        step += 1
         rec["agentview_rgb"].append(obs.images[AGENTVIEW][::-1, ::-1])  # stored as the env renders (OpenGL)
         rec["eye_in_hand_rgb"].append(obs.images[WRIST][::-1, ::-1])
         rec["ee_states"].append(np.concatenate([obs.ee_pos, obs.ee_axis_angle]))
@@ -114,6 +126,23 @@ def _scan(parts: Path) -> dict[int, tuple[set[int], set[int]]]:
     return out
 
 
+def _same_settings(parts: Path, settings: dict) -> None:
+    """Shards resume only a run with the same recording settings (``parts/settings.json``): a resumed run with
+    another --noise or --labels would have merged the two kinds of demonstrations into one file."""
+    path = parts / "settings.json"
+    if path.is_file():
+        before = json.loads(path.read_text())
+        if before != settings:
+            changed = ", ".join(f"{k} {before.get(k)} -> {v}" for k, v in settings.items() if before.get(k) != v)
+            raise ConfigError(
+                f"{parts} holds episodes recorded with other settings ({changed})",
+                "choose another --out, or delete that folder",
+            )
+    else:
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(settings))
+
+
 def generate_demos(
     suite: str,
     tasks: list[int],
@@ -124,11 +153,15 @@ def generate_demos(
     workers: int = 2,
     image_size: int = 128,
     noise: float = 0.0,
+    labels: str = "executed",
     max_attempts_factor: int = 3,
     progress: bool = True,
     keep_parts: bool = False,
 ) -> dict[int, int]:
-    """Record ``per_task`` successful demos per task into ``out``; returns successes per task."""
+    """Record ``per_task`` successful demos per task into ``out``; returns successes per task.
+
+    ``labels``: one of `ACTION_LABELS`; ``"clean"`` needs ``noise`` > 0.
+    """
     from vvlaps.policies.experts import check_experts
     from vvlaps.provenance import provenance
     from vvlaps.sim.suites import get_task
@@ -136,10 +169,15 @@ def generate_demos(
     out = Path(out)
     if per_task < 1:
         raise ConfigError(f"--per-task must be at least 1, got {per_task}")
+    if labels not in ACTION_LABELS:
+        raise ConfigError(f"unknown action labels '{labels}'", f"choose one of: {', '.join(ACTION_LABELS)}")
+    if labels == "clean" and noise <= 0:
+        raise ConfigError("--labels clean records the noise-free actions of a noisy expert", "give it a --noise > 0")
     specs = {t: get_task(suite, t) for t in tasks}
     check_experts(specs.values())
     parts = out.with_name(out.name + ".parts")
     parts.mkdir(parents=True, exist_ok=True)
+    _same_settings(parts, {"render": render, "image_size": image_size, "noise": noise, "labels": labels})
     max_attempts = max_attempts_factor * per_task
     done = _scan(parts)
     have = {t: min(len(done.get(t, (set(), set()))[0]), per_task) for t in tasks}
@@ -155,7 +193,7 @@ def generate_demos(
                 while need > 0 and len(tried) < max_attempts:
                     s = attempt_seed(seed, t, k)
                     if s not in tried:
-                        jobs.append(DemoJob(suite, t, s, str(parts), render, image_size, noise))
+                        jobs.append(DemoJob(suite, t, s, str(parts), render, image_size, noise, labels))
                         tried.add(s)
                         need -= 1
                     k += 1
@@ -175,6 +213,7 @@ def generate_demos(
         "render_mode": render,
         "image_size": image_size,
         "expert_noise": noise,
+        "action_labels": labels,
         "seed": seed,
         "source": "vvlaps demos generate",
         "env_args": {

@@ -74,6 +74,7 @@ class ScriptedExpert:
         except ValueError as exc:  # a goal predicate no skill achieves (two of libero_90's tasks)
             raise ConfigError(f"no scripted expert for {self.task.key}: {exc}", "choose another task") from None
         self.finished: list[Skill] = []  # skills done (or given up), kept for their retry counts
+        self.clean_chunk: np.ndarray | None = None  # the last chunk without its action noise
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
 
     @property
@@ -106,10 +107,13 @@ class ScriptedExpert:
         if action is None:
             action = np.array([0, 0, 0, 0, 0, 0, OPEN])
         chunk = np.repeat(action[None], self.chunk_len, axis=0)
+        clean = chunk.copy()
+        clean[:, :6] = np.clip(clean[:, :6], -1.0, 1.0)
+        self.clean_chunk = clean.astype(np.float32)  # what it does without the noise (DART labels, `data.demos`)
         if self.action_noise > 0:
-            perturb(chunk, self.action_noise, self.rng)
+            perturb(chunk, self.action_noise, self.rng)  # (on the unclipped action, as always)
         else:
-            chunk[:, :6] = np.clip(chunk[:, :6], -1.0, 1.0)
+            chunk = clean
         return PolicyOutput(chunks=chunk[None].astype(np.float32), readouts=np.zeros((1, 0), np.float32))
 
 
