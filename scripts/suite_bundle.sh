@@ -14,6 +14,9 @@
 # bundle's name (SUITE; compact_NAME), MAX_DEMOS demos per task used for training (all), TAG the folder name of the
 # training run, the reports and the build (NAME; another TAG for another PER_TASK or MAX_STEPS, so that a run never
 # resumes or reuses another's: the bundle lands in OUT/builds/TAG/compact_NAME),
+# DART the std of the arm-action noise of as many more demonstrations per task, from fresh resets (seed 1), each
+# step labelled with the expert's noise-free action (`demos generate --labels clean`; unset: none), trained on
+# beside the others (the library keeps to the noise-free ones),
 # TEXT_NORM the compact VLA's instruction map (whiten; none: the raw embeddings, as the bundles built before 9015bb8),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
@@ -28,7 +31,7 @@
 set -euo pipefail
 SUITE=$1
 TARGET=$2
-given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS TEXT_NORM TASKS UNSEEN; do
+given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS DART TEXT_NORM TASKS UNSEEN; do
   [ -z "${!v:-}" ] || printf '%s=%s ' "$v" "${!v}"; done)  # (the model card's rebuild line)
 OUT=${OUT:-build/assets}
 PER_TASK=${PER_TASK:-50}
@@ -39,6 +42,7 @@ VALUE_EPISODES=${VALUE_EPISODES:-6}
 name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
 TEXT_NORM=${TEXT_NORM:-whiten}
+DART=${DART:-}
 TASKS=${TASKS:-}
 tasks=(${TASKS:+--tasks "$TASKS"})
 unseen=(${UNSEEN:+--allow-suite-mismatch})  # the validations' checkpoints do not list them
@@ -48,6 +52,7 @@ if [ -n "${UNSEEN:-}" ]; then
   demo_tasks=(--tasks "$(python -c 'import sys; u = sys.argv[2].split(","); print(",".join(t for t in sys.argv[1].split(",") if t not in u))' "$TASKS" "$UNSEEN")")
 fi
 demos="$OUT/${SUITE}_fast_${PER_TASK}${TASKS:+_tasks}.hdf5"  # (one TASKS set per suite and OUT)
+dart="$OUT/${SUITE}_fast_${PER_TASK}${TASKS:+_tasks}_dart${DART}.hdf5"
 tag=${TAG:-$name}
 run="$OUT/runs/$tag"               # the training run (resumable) and a copy of it at every validation
 reports="$OUT/reports/$tag"
@@ -67,6 +72,9 @@ timed() {
 
 [ -f "$demos" ] || timed demonstrations vvlaps demos generate --suite "$SUITE" "${demo_tasks[@]}" --per-task "$PER_TASK" --render fast --seed 0 \
   --workers 2 --out "$demos"
+[ -z "$DART" ] || [ -f "$dart" ] || timed "DART demonstrations" vvlaps demos generate --suite "$SUITE" "${demo_tasks[@]}" \
+  --per-task "$PER_TASK" --render fast --seed 1 --noise "$DART" --labels clean --workers 2 --out "$dart"
+training_data=("$demos" ${DART:+"$dart"})
 
 # Validation: train in EVERY-step pieces of one MAX_STEPS schedule; after each, random-reset success. Stop once two
 # validations in a row are above TARGET + 10 (more training only moves away from the target).
@@ -78,7 +86,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
     # another --stop-after EVERY would have trained on to s + EVERY and validated that as s.
     at=$(python -c "import json,sys; print(json.load(open(sys.argv[1]))['step'])" "$run/train/train_state.json" \
       2>/dev/null || echo 0)
-    ((at >= s)) || timed training vvlaps train-policy --data "$demos" --out "$run/train" --steps "$MAX_STEPS" \
+    ((at >= s)) || timed training vvlaps train-policy --data "${training_data[@]}" --out "$run/train" --steps "$MAX_STEPS" \
       --stop-after $((s - at)) --checkpoint-every "$EVERY" --seed 0 --threads 2 --text-norm "$TEXT_NORM" \
       ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
