@@ -9,14 +9,13 @@ OUT=${OUT:-build/assets}
 SUITE=libero_object
 mkdir -p "$OUT/reports"  # vvlaps creates the files and folders it is given, not their parents
 vvlaps demos generate --suite $SUITE --per-task 50 --render fast --seed 0 --out "$OUT/object_fast_50.hdf5"
-vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object" --steps 10000 --seed 0 \
-  --text-norm none  # (built before 9015bb8: the raw instruction embeddings)
+vvlaps train-policy --data "$OUT/object_fast_50.hdf5" --out "$OUT/compact_libero_object" --steps 10000 --seed 0
 # Deliberately weaker, for planning experiments: 1 demonstration per task, 700 steps on 1 thread (the step count
 # chosen on seeded random resets, `eval-policy --random-resets 5`: 50 %, never on the fixed init states).
 # Its own 10-per-task file (the same seeds as the first 10 of the 50) feeds its library.
 vvlaps demos generate --suite $SUITE --per-task 10 --render fast --seed 0 --out "$OUT/object_fast_10.hdf5"
 vvlaps train-policy --data "$OUT/object_fast_10.hdf5" --out "$OUT/compact_libero_object_weak" --steps 700 \
-  --max-demos-per-task 1 --seed 0 --threads 1 --text-norm none
+  --max-demos-per-task 1 --seed 0 --threads 1
 for name in libero_object libero_object_weak; do
   ck="$OUT/compact_$name"
   k=3  # episodes per init state: episode 0 noise-free, 1-2 with seeded arm-action noise

@@ -17,7 +17,7 @@
 # DART the std of the arm-action noise of as many more demonstrations per task, from fresh resets (seed 1), each
 # step labelled with the expert's noise-free action (`demos generate --labels clean`; unset: none), trained on
 # beside the others (the library keeps to the noise-free ones),
-# TEXT_NORM the compact VLA's instruction map (whiten; none: the raw embeddings, as the bundles built before 9015bb8),
+# TEXT_NORM the compact VLA's instruction map (none: the raw embeddings; whiten: `train-policy --text-norm`),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
 # are tried for them, the policy never sees their instructions, its validations run them with
@@ -41,7 +41,7 @@ VAL=${VAL:-5}
 VALUE_EPISODES=${VALUE_EPISODES:-6}
 name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
-TEXT_NORM=${TEXT_NORM:-whiten}
+TEXT_NORM=${TEXT_NORM:-none}
 DART=${DART:-}
 TASKS=${TASKS:-}
 tasks=(${TASKS:+--tasks "$TASKS"})

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -181,7 +182,7 @@ def test_whitening_separates_near_duplicate_instructions():
 def test_whitening_is_saved_and_old_configs_read_as_raw(tiny_data, tmp_path):
     from vvlaps.policies.compact import text
 
-    train_policy([str(tiny_data)], tmp_path / "ck", TINY, _cfg(2), progress=False)
+    train_policy([str(tiny_data)], tmp_path / "ck", replace(TINY, text_norm="whiten"), _cfg(2), progress=False)
     ckpt = load_checkpoint(tmp_path / "ck")
     mean, matrix = text.whitening(ckpt.text_embeddings)
     np.testing.assert_allclose(ckpt.model.text_whiten.numpy(), matrix, atol=1e-6)

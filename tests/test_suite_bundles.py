@@ -37,14 +37,14 @@ def test_every_paper_bundle_is_shipped_or_buildable():
 
 @pytest.mark.parametrize("name", shipped_bundles())
 def test_model_cards_rebuild_what_ships(name):
-    """A card's rebuild command gives this bundle's architecture: the bundles trained on the raw instruction
-    embeddings (before `text_norm` existed) say so, with the same command `BUILDABLE_BUNDLES` gives."""
+    """A card's rebuild command gives this bundle's architecture (whitened instructions say so), and it is the
+    command `BUILDABLE_BUNDLES` gives."""
     from vvlaps.policies.compact.config import CompactConfig
 
     card = (_dir(name) / "MODEL_CARD.md").read_text()
     model = CompactConfig.from_json(json.loads((_dir(name) / "config.json").read_text())["model"])
-    raw = "TEXT_NORM=none" in card or "--text-norm none" in card
-    assert raw == (model.text_norm == "none"), f"{name}: the card's rebuild line and config.json disagree"
+    whiten = "TEXT_NORM=whiten" in card or "--text-norm whiten" in card
+    assert whiten == (model.text_norm == "whiten"), f"{name}: the card's rebuild line and config.json disagree"
     if name in BUILDABLE_BUNDLES:
         assert BUILDABLE_BUNDLES[name] in card
 

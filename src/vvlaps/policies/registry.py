@@ -54,33 +54,31 @@ def resolve_compact(rest: str) -> Path:
 # tasks flipped between 0 and 10 of 10 from one 100-step piece to the next, results/bundles/README.md.)
 # The knobs are in the order `scripts/suite_bundle.sh` writes them into a model card's rebuild line.
 BUILDABLE_BUNDLES = {
-    # (TEXT_NORM=none: the shipped bundles built before 9015bb8 read the raw instruction embeddings)
     "libero_object_paper": (
-        "NAME=libero_object_paper PER_TASK=10 EVERY=100 MAX_STEPS=1500 VAL=10 TEXT_NORM=none "
-        "scripts/suite_bundle.sh libero_object 37"
+        "NAME=libero_object_paper PER_TASK=10 EVERY=100 MAX_STEPS=1500 VAL=10 scripts/suite_bundle.sh libero_object 37"
     ),
-    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows; 20 000
-    # steps: on a 10 000-step schedule tasks 4 and 5 stayed at 0 from 8000 steps on and the evaluation missed
-    # the band, 62/100; on the raw instruction embeddings, 20 000 steps still left them at 0-2 of 5, 70 % on
-    # validation, results/bundles/)
+    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows. 20 000
+    # steps on the raw instruction embeddings left tasks 4 and 5 at 0-2 of 5 and validation at 70 %; with
+    # whitened ones, 44 % after 10 000 steps. DART demonstrations, for the corner the policy cuts on the way
+    # down to a bowl in the drawer: results/bundles/, docs/design.md)
     "libero_spatial": (
-        "TAG=libero_spatial_w20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 "
+        "TAG=libero_spatial_dart20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 DART=0.1 "
         "scripts/suite_bundle.sh libero_spatial 81"
     ),
     "libero_goal": (
-        "TAG=libero_goal_w20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 "
+        "TAG=libero_goal_s20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 "
         "scripts/suite_bundle.sh libero_goal 88"
     ),
     # (30 demos per task: libero_10's ~350-step demonstrations at 50 per task would be ~17 GB of training frames)
     "libero_10": (
-        "TAG=libero_10_w20k PER_TASK=30 EVERY=2000 MAX_STEPS=20000 VAL=10 scripts/suite_bundle.sh libero_10 38"
+        "TAG=libero_10_s20k PER_TASK=30 EVERY=2000 MAX_STEPS=20000 VAL=10 scripts/suite_bundle.sh libero_10 38"
     ),
     # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample; the expert cannot open task 6's
     # drawer, so that one has no demonstrations and runs unseen; 20 000 steps: on a 10 000-step schedule
     # validation still rose at its end, 36 → 42 → 48 %, and the evaluation missed the band, results/bundles/;
     # the shipped compact_libero_90 was built by it at 8a8293d, before random resets drew the arm's noise)
     "libero_90": (
-        "TAG=libero_90_s20k EVERY=2000 MAX_STEPS=20000 TEXT_NORM=none TASKS=1,3,6,15,22,26,42,52,68,73 UNSEEN=6 "
+        "TAG=libero_90_s20k EVERY=2000 MAX_STEPS=20000 TASKS=1,3,6,15,22,26,42,52,68,73 UNSEEN=6 "
         "scripts/suite_bundle.sh libero_90 57"
     ),
 }

@@ -24,10 +24,10 @@ class CompactConfig:
         d_model: width of the transformer.
         n_layers: transformer layers.
         readout_dim: size of the readout (the value head's input; 768 as Octo-base's, the paper's).
-        text_norm: ``whiten``: the instruction embeddings are centred and whitened within the span of the training
-            instructions (`text.whitening`) before they reach the network; ``none``: used as encoded. MiniLM puts
-            libero_spatial's "on the ramekin" and "next to the ramekin" at cosine 0.995, and a model trained on the
-            raw embeddings (libero_spatial_s20k) answered both with the same bowl: tasks 4 and 5 never succeeded.
+        text_norm: ``none``: the instruction embeddings as encoded; ``whiten``: centred and whitened within the
+            span of the training instructions first (`text.whitening`). MiniLM puts libero_spatial's "on the
+            ramekin" and "next to the ramekin" at cosine 0.995; whitened, the policy tells such instructions apart,
+            but on libero_spatial it validated ~10 points lower than on the raw embeddings (docs/design.md).
     """
 
     image_size: int = field(default=128, metadata={"range": "positive"})
@@ -47,7 +47,7 @@ class CompactConfig:
     dropout: float = 0.0
     readout_dim: int = field(default=768, metadata={"range": "positive"})
     head_hidden: int = 256
-    text_norm: str = field(default="whiten", metadata={"choices": ("whiten", "none")})
+    text_norm: str = field(default="none", metadata={"choices": ("none", "whiten")})
 
     def __post_init__(self) -> None:
         if self.image_size % (4 * 2 ** (len(self.cnn_channels) - 1)) != 0:
@@ -69,7 +69,6 @@ class CompactConfig:
         if unknown:
             raise ConfigError(f"unknown compact-VLA config fields {sorted(unknown)}", "is the checkpoint newer?")
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        d.setdefault("text_norm", "none")  # checkpoints written before the field fed the raw embeddings
         return cls(**d)
 
 
