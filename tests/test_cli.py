@@ -72,6 +72,22 @@ def test_experts_eval_table_and_json(tmp_path):
     assert "2/2" in proc.stdout
     rec = json.loads(out.read_text())
     assert rec["success_rate"] == 1.0 and rec["tasks"][0]["episodes"] == 2 and not rec["random_reset"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["experts.json"]  # the journal goes once it is summed
+
+    # Resumed: a journal that says init state 0 failed in one step stands for that episode (the expert solves
+    # it, as above), and only init state 5 runs.
+    from vvlaps.eval.expert_eval import ExpertJob, ExpertOutcome
+    from vvlaps.runtime.journal import EpisodeJournal, journal_path
+
+    settings = {"suite": ["libero_object"], "random_reset": [False], "noise": [0.0], "render": ["exact"]}
+    log = EpisodeJournal(journal_path(out), settings, ExpertOutcome)
+    log.record(ExpertJob("libero_object", 3, 0, False, 0.0, "exact"), ExpertOutcome(False, 1, 0, 0.0))
+    log.close()
+    again = vvlaps(*proc.args[3:])
+    assert again.returncode == 0, again.stderr
+    assert "resuming: 1 of 2 episodes" in again.stderr and "1/2" in again.stdout
+    rec = json.loads(out.read_text())
+    assert rec["tasks"][0]["failed_starts"] == [0] and not journal_path(out).exists()
 
 
 @pytest.mark.sim
@@ -95,6 +111,7 @@ def test_eval_policy_on_random_resets_for_validation(tmp_path):
     rec = json.loads(out.read_text())
     seeds = rec["tasks"][0]["per_reset_seed"]
     assert sorted(map(int, seeds)) == [10**8 + 3000, 10**8 + 3001] and all(seeds.values())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["val.json"]
     both = vvlaps("eval-policy", "--policy", "expert", "--init-states", "0", "--random-resets", "1")
     assert both.returncode == 2 and "not allowed with" in both.stderr
 

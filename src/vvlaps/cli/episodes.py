@@ -104,6 +104,7 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
 
     from vvlaps.eval.expert_eval import ExpertJob, evaluate_expert
     from vvlaps.policies.experts import check_experts
+    from vvlaps.runtime.journal import journal_path
     from vvlaps.sim.suites import get_task, ids_or_all, num_tasks, parse_ids
 
     tasks = ids_or_all(args.tasks, num_tasks(args.suite), "task id")
@@ -116,7 +117,8 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
         starts = [args.seed + i for i in range(args.episodes)]
         random_reset = True
     jobs = [ExpertJob(args.suite, t, s, random_reset, args.noise, args.render) for t in tasks for s in starts]
-    results = evaluate_expert(jobs, args.workers)
+    journal = journal_path(args.out) if args.out else None
+    results = evaluate_expert(jobs, args.workers, journal=journal)
     title = (
         f"scripted expert on {args.suite} ({'random resets, seeds ' if random_reset else 'init states '}"
         f"{starts[0]}-{starts[-1]}, noise {args.noise})"
@@ -148,6 +150,7 @@ def _cmd_experts_eval(args: argparse.Namespace) -> int:
             success_rate=total / len(jobs),
             tasks=rows,
         )
+        journal.unlink(missing_ok=True)
     return 0
 
 
@@ -155,6 +158,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
 
     from vvlaps.eval.policy_eval import PolicyJob, evaluate_policy
     from vvlaps.policies.registry import check_trained_for, default_render_mode, make_policy
+    from vvlaps.runtime.journal import journal_path
     from vvlaps.sim.suites import get_task, ids_or_all, num_tasks, parse_ids
 
     spec = policy_spec(args.policy)
@@ -176,7 +180,8 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
         inits = parse_ids(init_states, first.num_init_states, "init-state id")
         jobs = [PolicyJob(args.suite, t, i, spec, render, args.seed) for t in tasks for i in inits]
         starts = f"init states {init_states}"
-    results = evaluate_policy(jobs, args.workers)
+    journal = journal_path(args.out) if args.out else None
+    results = evaluate_policy(jobs, args.workers, journal=journal)
     lines, rows = [], []
     for t in tasks:
         outs = [r for j, r in results if j.task_id == t]
@@ -206,6 +211,7 @@ def _cmd_eval_policy(args: argparse.Namespace) -> int:
             success_rate=total / len(jobs),
             tasks=rows,
         )
+        journal.unlink(missing_ok=True)
     return 0
 
 
@@ -250,7 +256,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--noise", type=nonneg_float, default=0.0, help="std of Gaussian action noise")
     e.add_argument("--render", default="exact", choices=["exact", "fast"])
     e.add_argument("--workers", type=positive_int, default=2)
-    e.add_argument("--out", type=output_file, help="write the per-task results as JSON here")
+    e.add_argument(
+        "--out",
+        type=output_file,
+        help="write the per-task results as JSON here; episodes are journalled beside it (OUT.episodes.jsonl) "
+        "as they finish, and the same command run again resumes from them",
+    )
     e.set_defaults(func=_cmd_experts_eval)
 
     ep = sub.add_parser("eval-policy", help="reactive success on the fixed init states, per task")
@@ -269,5 +280,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     ep.add_argument("--render", choices=["exact", "fast"], help="default: the policy's training render mode")
     ep.add_argument("--seed", type=nonneg_int, default=0)
     ep.add_argument("--workers", type=positive_int, default=2)
-    ep.add_argument("--out", type=output_file, help="write per-task results as JSON here")
+    ep.add_argument(
+        "--out",
+        type=output_file,
+        help="write per-task results as JSON here; episodes are journalled beside it (OUT.episodes.jsonl) as they "
+        "finish, and the same command run again resumes from them",
+    )
     ep.set_defaults(func=_cmd_eval_policy)

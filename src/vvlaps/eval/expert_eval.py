@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
+from vvlaps.runtime.journal import run_journalled, shared_settings
 from vvlaps.runtime.rollout import Start, rollout
-from vvlaps.runtime.workers import run_episodes, worker_simulator
+from vvlaps.runtime.workers import worker_simulator
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,10 @@ def run_expert_job(job: ExpertJob) -> ExpertOutcome:
     return ExpertOutcome(bool(sim.success), sim.episode_steps, expert.retries, time.perf_counter() - t0)
 
 
-def evaluate_expert(jobs: list[ExpertJob], workers: int, progress: bool = True):
-    """Run the jobs; returns ``[(job, result), ...]`` in job order."""
-    return run_episodes(run_expert_job, jobs, workers, progress)
+def evaluate_expert(jobs: list[ExpertJob], workers: int, progress: bool = True, journal: Path | None = None):
+    """Run the jobs; returns ``[(job, result), ...]`` in job order.
+
+    With a ``journal`` path the episodes it holds are not run again, and each new one is added to it as it
+    finishes (`runtime/journal.py`)."""
+    settings = shared_settings(jobs, ("suite", "random_reset", "noise", "render"))
+    return run_journalled(run_expert_job, jobs, workers, progress, journal, settings, ExpertOutcome)

@@ -7,8 +7,10 @@ training settings there, never on the evaluation episodes).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
-from vvlaps.runtime.workers import run_episodes, worker_policy, worker_simulator
+from vvlaps.runtime.journal import run_journalled, shared_settings
+from vvlaps.runtime.workers import worker_policy, worker_simulator
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,10 @@ def run_policy_job(job: PolicyJob):
     return res
 
 
-def evaluate_policy(jobs: list[PolicyJob], workers: int, progress: bool = True):
-    """Run the jobs; returns ``[(job, result), ...]`` in job order."""
-    return run_episodes(run_policy_job, jobs, workers, progress)
+def evaluate_policy(jobs: list[PolicyJob], workers: int, progress: bool = True, journal: Path | None = None):
+    """Run the jobs; returns ``[(job, result), ...]`` in job order, resumed from and recorded in ``journal``
+    when one is given (`runtime/journal.py`)."""
+    from vvlaps.eval.runner import EpisodeResult
+
+    settings = shared_settings(jobs, ("suite", "policy", "render", "seed"))
+    return run_journalled(run_policy_job, jobs, workers, progress, journal, settings, EpisodeResult)

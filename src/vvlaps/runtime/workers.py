@@ -12,9 +12,12 @@ import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from vvlaps.errors import ConfigError
+
+if TYPE_CHECKING:
+    from vvlaps.runtime.journal import EpisodeJournal
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -181,15 +184,24 @@ def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> I
                     pending[pool.submit(fn, nxt)] = nxt
 
 
-def run_episodes(fn: Callable[[J], R], jobs: list[J], workers: int, progress: bool = True) -> list[tuple[J, R]]:
-    """`run_parallel` over episode jobs whose results have a ``success``, with a progress line; in job order."""
+def run_episodes(
+    fn: Callable[[J], R], jobs: list[J], workers: int, progress: bool = True, journal: EpisodeJournal | None = None
+) -> list[tuple[J, R]]:
+    """`run_parallel` over episode jobs whose results have a ``success``, with a progress line; in job order.
+
+    With a ``journal`` the jobs it has recorded are not run again, and each one that finishes is recorded."""
     from vvlaps.progress import JobProgress
 
     results: dict[J, R] = {}
-    with JobProgress("episodes", len(jobs), enabled=progress) as bar:
-        ok = 0
-        for job, res in run_parallel(fn, jobs, workers):
+    if journal is not None:
+        results = {j: r for j in jobs if (r := journal.outcome(j)) is not None}
+    todo = [j for j in jobs if j not in results]
+    with JobProgress("episodes", len(todo), enabled=progress) as bar:
+        ok = sum(bool(r.success) for r in results.values())
+        for job, res in run_parallel(fn, todo, workers):
             results[job] = res
+            if journal is not None:
+                journal.record(job, res)
             ok += bool(res.success)
             bar.advance(info=f"{ok}/{len(results)} ok")
     return [(j, results[j]) for j in jobs]
