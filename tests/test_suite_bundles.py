@@ -16,6 +16,7 @@ from test_errors import assert_one_line_error, vvlaps
 from test_planning_cli import _determined_steps
 from vvlaps.grid.presets import PAPER_BUNDLES
 from vvlaps.policies.registry import BUILDABLE_BUNDLES, shipped_bundles, shipped_checkpoint, trained_suites
+from vvlaps.sim.suites import suite_instructions
 
 MAX_BUNDLE_BYTES = 20 * 2**20  # the issue's limit per bundle: the wheel stays installable
 
@@ -59,15 +60,15 @@ def test_bundle_layout_size_and_suite(suite):
     assert (root / "value_head" / "value_head.safetensors").is_file()
     assert not (root / "optimizer.safetensors").exists(), "training state is not shipped"
     config = json.loads((root / "config.json").read_text())
-    assert trained_suites(config["instructions"]) == [suite]
+    # (trained on this suite's instructions only; libero_goal's "turn on the stove" is libero_90's too)
+    assert suite in trained_suites(config["instructions"])
+    assert set(config["instructions"]) <= set(suite_instructions(suite))
     card = (root / "MODEL_CARD.md").read_text()
     assert "scripts/suite_bundle.sh" in card and "reactive success" in card
 
 
 def _first_trained_task(name: str, suite: str) -> int:
     """The bundle's first task of ``suite`` (libero_90's is built on its 10 sampled tasks, not on task 0)."""
-    from vvlaps.sim.suites import suite_instructions
-
     known = set(json.loads((_dir(name) / "config.json").read_text())["instructions"])
     return next(t for t, text in enumerate(suite_instructions(suite)) if text in known)
 

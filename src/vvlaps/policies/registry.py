@@ -65,8 +65,10 @@ BUILDABLE_BUNDLES = {
         "TAG=libero_spatial_dart20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 DART=0.1 "
         "scripts/suite_bundle.sh libero_spatial 81"
     ),
+    # (validated every 4000 steps: each validation here takes ~2 min, 4000 training steps ~11; 57, 75, 81, 79, 68 %
+    # after 4000 ... 20 000 steps; the shipped compact_libero_goal, results/bundles/libero_goal_s20k)
     "libero_goal": (
-        "TAG=libero_goal_s20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 "
+        "TAG=libero_goal_s20k EVERY=4000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 "
         "scripts/suite_bundle.sh libero_goal 88"
     ),
     # (30 demos per task: libero_10's ~350-step demonstrations at 50 per task would be ~17 GB of training frames)
@@ -132,7 +134,10 @@ def check_trained_for(policy: Policy, suite: str, tasks, allow: bool = False) ->
     unseen = [t for t in tasks if names[t] not in trained_on]
     if unseen:
         t = unseen[0]
-        trained = ", ".join(trained_suites(known)) or f"{len(known)} other instructions"
+        # (the suites holding most of them: libero_goal's bundle also knows libero_90's "turn on the stove")
+        overlap = {s: len(set(known) & set(suite_instructions(s))) for s in trained_suites(known)}
+        most = [s for s, n in overlap.items() if n == max(overlap.values())]
+        trained = ", ".join(most) or f"{len(known)} other instructions"
         raise ConfigError(
             f"{policy.name} was trained for {trained}, not for {suite} task {t} ('{names[t]}')",
             f"use a bundle trained on {suite}, or pass --allow-suite-mismatch",
