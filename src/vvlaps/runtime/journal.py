@@ -76,12 +76,10 @@ class EpisodeJournal:
         self._file.flush()
         self.done[_key(job)] = outcome
 
-    def close(self, remove: bool = False) -> None:
+    def close(self) -> None:
         if self._file is not None:
             self._file.close()
             self._file = None
-        if remove:
-            self.path.unlink(missing_ok=True)
 
 
 def run_journalled(
