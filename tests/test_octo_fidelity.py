@@ -205,9 +205,9 @@ def test_runner_warms_up_before_the_clock_and_records_settings(object_sim, ckpt,
     finally:
         object_sim.task = saved
     assert res.decisions == 2 and 1 in p.compile_seconds
-    # compiled in the warm-up, not inside the episode's clock (warmup_s is recorded to the millisecond: the fake
-    # model compiles in ~1 ms, and 0.00107 s was recorded as 0.001)
-    assert res.warmup_s + 5e-4 >= p.compile_seconds[1] > 0
+    # compiled in the warm-up, not inside the episode's clock; warmup_s is recorded to the millisecond (the fake
+    # model compiles in ~1 ms: 0.00107 s was recorded as 0.001), so the compile time is compared rounded alike
+    assert res.warmup_s >= round(p.compile_seconds[1], 3) and p.compile_seconds[1] > 0
     settings = res.config["policy_settings"]
     assert settings["normalization"] == "normal" and settings["stats_key"] == "libero_object_no_noops"
     assert settings["render"] == {AGENTVIEW: [256, 256], WRIST: [256, 256]}
