@@ -193,3 +193,67 @@ def test_whitening_is_saved_and_old_configs_read_as_raw(tiny_data, tmp_path):
     assert CompactConfig.from_json(meta).text_norm == "none"  # checkpoints from before the field
     with pytest.raises(ConfigError, match="unknown text_norm"):
         CompactConfig(text_norm="pca")
+
+
+def test_text_tokens_tell_near_duplicate_instructions_apart():
+    """Pooled, "on the ramekin" and "next to the ramekin" are one sentence to the model (cosine 0.995); token by
+    token they differ where the words do. Row 0 is the pooled embedding itself; rows past the end are zero."""
+    from vvlaps.policies.compact import text
+    from vvlaps.sim.suites import suite_instructions
+
+    next_to, on = suite_instructions("libero_spatial")[1], suite_instructions("libero_spatial")[5]
+    tok = text.encode_tokens([next_to, on], 24)
+    assert tok.shape == (2, 25, 384)
+    np.testing.assert_array_equal(tok[:, 0], text.encode([next_to, on]))
+    assert float(tok[0, 0] @ tok[1, 0]) > 0.99  # the control: pooled, nearly the same
+    n = [int((np.abs(t).sum(1) > 0).sum()) - 1 for t in tok]  # tokens after row 0
+    assert n == [19, 18]  # [CLS] pick up the black bowl next|on (to) the ramekin and place it on the plate [SEP]
+    np.testing.assert_allclose(np.linalg.norm(tok[0, 1 : 1 + n[0]], axis=1), 1.0, atol=1e-5)
+    assert float(tok[0, 7] @ tok[1, 7]) < 0.8  # "next" and "on" (0.76), the 6th word piece after [CLS]
+    with pytest.raises(ConfigError, match="has 19 tokens, more than text_tokens=10"):
+        text.encode_tokens([next_to], 10)
+
+
+def test_text_token_padding_is_masked_out():
+    """The zero rows after an instruction's last token change nothing: 24 or 32 slots give the same outputs."""
+    from vvlaps.policies.compact import text
+    from vvlaps.policies.compact.model import CompactVLA
+
+    torch.manual_seed(0)
+    short = CompactVLA(replace(TINY, text_tokens=24)).eval()
+    long = CompactVLA(replace(TINY, text_tokens=32)).eval()
+    weights = short.state_dict()
+    weights["word_pos"] = torch.cat([weights["word_pos"], torch.randn(8, TINY.d_model)])
+    long.load_state_dict(weights)
+    instruction = "pick up the black bowl on the ramekin and place it on the plate"
+    images = torch.rand(2, 2, 3, 32, 32) * 255
+    proprio = torch.randn(2, 8)
+    with torch.no_grad():
+        a = short(images, proprio, torch.from_numpy(text.encode_tokens([instruction] * 2, 24)))
+        b = long(images, proprio, torch.from_numpy(text.encode_tokens([instruction] * 2, 32)))
+        other = short(
+            images,
+            proprio,
+            torch.from_numpy(text.encode_tokens([instruction.replace("on the r", "next to the r")] * 2, 24)),
+        )
+    for x, y in zip(a, b, strict=True):
+        torch.testing.assert_close(x, y, atol=1e-5, rtol=1e-5)
+    assert not torch.allclose(a[2], other[2], atol=1e-4)  # the words reach the readout
+
+
+@pytest.mark.sim
+def test_text_tokens_train_save_and_act(tiny_data, tmp_path, object_sim):
+    train_policy([str(tiny_data)], tmp_path / "ck", replace(TINY, text_tokens=24), _cfg(3), progress=False)
+    ckpt = load_checkpoint(tmp_path / "ck")
+    assert ckpt.config.text_tokens == 24 and ckpt.text_embeddings.shape == (2, 25, 384)
+    policy = CompactPolicy.load(tmp_path / "ck")
+    object_sim.reset(0)
+    obs = object_sim.observe(policy.cameras)
+    out = policy.act([obs, obs], object_sim.task.instruction)
+    assert out.chunks.shape == (2, 4, 7)
+    np.testing.assert_array_equal(
+        CompactPolicy.load(tmp_path / "ck").act([obs, obs], object_sim.task.instruction).chunks, out.chunks
+    )
+    meta = CompactConfig().to_json()
+    del meta["text_tokens"]
+    assert CompactConfig.from_json(meta).text_tokens == 0  # checkpoints from before the field

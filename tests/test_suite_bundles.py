@@ -38,14 +38,16 @@ def test_every_paper_bundle_is_shipped_or_buildable():
 
 @pytest.mark.parametrize("name", shipped_bundles())
 def test_model_cards_rebuild_what_ships(name):
-    """A card's rebuild command gives this bundle's architecture (whitened instructions say so), and it is the
-    command `BUILDABLE_BUNDLES` gives."""
+    """A card's rebuild command gives this bundle's architecture (whitened or per-token instructions say so), and
+    it is the command `BUILDABLE_BUNDLES` gives."""
     from vvlaps.policies.compact.config import CompactConfig
 
     card = (_dir(name) / "MODEL_CARD.md").read_text()
     model = CompactConfig.from_json(json.loads((_dir(name) / "config.json").read_text())["model"])
     whiten = "TEXT_NORM=whiten" in card or "--text-norm whiten" in card
     assert whiten == (model.text_norm == "whiten"), f"{name}: the card's rebuild line and config.json disagree"
+    tokens = f"TEXT_TOKENS={model.text_tokens}" in card or f"--text-tokens {model.text_tokens}" in card
+    assert tokens or (model.text_tokens == 0 and "TEXT_TOKENS=" not in card), f"{name}: text_tokens disagree"
     if name in BUILDABLE_BUNDLES:
         assert BUILDABLE_BUNDLES[name] in card
 

@@ -58,7 +58,7 @@ class Checkpoint:
     config: CompactConfig
     normalizer: Normalizer
     instructions: list[str]
-    text_embeddings: np.ndarray  # float32[len(instructions), text_dim]
+    text_embeddings: np.ndarray  # float32[len(instructions), *config.text_shape]
     model: CompactVLA
     record: dict[str, Any] = field(default_factory=dict)
     # Instructions of tasks the bundle was built to be measured on though no demonstration of them exists (libero_90
@@ -157,10 +157,12 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     model.load_state_dict(tensors)
     model.eval()
     instructions = list(meta.get("instructions", []))
-    emb = text.numpy() if text is not None else np.zeros((0, cfg.text_dim), np.float32)
-    if len(emb) != len(instructions):
+    emb = text.numpy() if text is not None else np.zeros((0, *cfg.text_shape), np.float32)
+    if emb.shape != (len(instructions), *cfg.text_shape):
         raise CheckpointError(
-            f"{root}: {len(instructions)} instructions but {len(emb)} text embeddings", "the checkpoint is damaged"
+            f"{root}: text embeddings of shape {list(emb.shape)} for {len(instructions)} instructions, config says "
+            f"{list(cfg.text_shape)} each",
+            "the checkpoint is damaged",
         )
     return Checkpoint(
         cfg,

@@ -28,6 +28,10 @@ class CompactConfig:
             span of the training instructions first (`text.whitening`). MiniLM puts libero_spatial's "on the
             ramekin" and "next to the ramekin" at cosine 0.995; whitened, the policy tells such instructions apart,
             but on libero_spatial it validated ~10 points lower than on the raw embeddings (docs/design.md).
+        text_tokens: 0: one instruction token, the pooled sentence embedding; N: that token plus up to N more, the
+            sentence model's per-token embeddings (`text.encode_tokens`), as Octo reads its text model's tokens.
+            The pooled one still drives the CNNs' FiLM (and is the one `text_norm` whitens). LIBERO's longest
+            instruction is 21 tokens.
     """
 
     image_size: int = field(default=128, metadata={"range": "positive"})
@@ -48,6 +52,7 @@ class CompactConfig:
     readout_dim: int = field(default=768, metadata={"range": "positive"})
     head_hidden: int = 256
     text_norm: str = field(default="none", metadata={"choices": ("none", "whiten")})
+    text_tokens: int = field(default=0, metadata={"range": "nonneg"})
 
     def __post_init__(self) -> None:
         if self.image_size % (4 * 2 ** (len(self.cnn_channels) - 1)) != 0:
@@ -58,6 +63,11 @@ class CompactConfig:
             raise ConfigError("readout_dim must be positive")
         if self.text_norm not in ("whiten", "none"):
             raise ConfigError(f"unknown text_norm '{self.text_norm}'", "choose whiten or none")
+
+    @property
+    def text_shape(self) -> tuple[int, ...]:
+        """The shape of one instruction's input (`text.instruction_input`)."""
+        return (1 + self.text_tokens, self.text_dim) if self.text_tokens else (self.text_dim,)
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)

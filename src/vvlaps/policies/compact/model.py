@@ -54,12 +54,13 @@ class CameraEncoder(nn.Module):
 
 
 class CompactVLA(nn.Module):
-    """Inputs: images [B, n_cams, 3, S, S] (float, 0-255), proprio [B, P] (normalised), text [B, text_dim].
+    """Inputs: images [B, n_cams, 3, S, S] (float, 0-255), proprio [B, P] (normalised), text [B, *cfg.text_shape].
 
     Outputs: arm actions [B, H, 6] (normalised), gripper logits [B, H], readout [B, readout_dim].
     With ``text_norm="whiten"`` the instruction embedding first goes through a fixed affine map (buffers
     ``text_mean``, ``text_whiten``, saved with the weights) that `set_text_whitening` sets from the training
-    instructions; until then it is the identity.
+    instructions; until then it is the identity. With ``text_tokens`` the per-token rows after the first become
+    tokens of their own (with a position embedding); their all-zero padding rows are masked out of attention.
     """
 
     def __init__(self, cfg: CompactConfig) -> None:
@@ -71,6 +72,9 @@ class CompactVLA(nn.Module):
         self.proprio_proj = nn.Linear(cfg.proprio_dim, d)
         self.readout_token = nn.Parameter(torch.zeros(1, 1, d))
         self.type_emb = nn.Parameter(torch.zeros(3, d))  # text, proprio, readout
+        if cfg.text_tokens:
+            self.word_pos = nn.Parameter(torch.zeros(cfg.text_tokens, d))
+            nn.init.normal_(self.word_pos, std=0.02)
         nn.init.normal_(self.readout_token, std=0.02)
         nn.init.normal_(self.type_emb, std=0.02)
         layer = nn.TransformerEncoderLayer(
@@ -96,6 +100,9 @@ class CompactVLA(nn.Module):
 
     def forward(self, images: torch.Tensor, proprio: torch.Tensor, text: torch.Tensor):
         b = images.shape[0]
+        words = None
+        if self.cfg.text_tokens:
+            text, words = text[:, 0], text[:, 1:]
         if self.cfg.text_norm == "whiten":
             text = (text - self.text_mean) @ self.text_whiten
         tokens = [
@@ -103,8 +110,14 @@ class CompactVLA(nn.Module):
             (self.proprio_proj(proprio) + self.type_emb[1])[:, None],
         ]
         tokens += [enc(images[:, i], text) for i, enc in enumerate(self.cams)]
-        tokens.append(self.readout_token.expand(b, -1, -1) + self.type_emb[2])
-        h = self.final_norm(self.transformer(torch.cat(tokens, dim=1)))
+        mask = None
+        if words is not None:
+            tokens.append(self.text_proj(words) + self.type_emb[0] + self.word_pos)
+            pad = words.abs().sum(-1) == 0  # [B, text_tokens]: True where the instruction has no more tokens
+            before = sum(t.shape[1] for t in tokens[:-1])
+            mask = torch.cat([torch.zeros(b, before, dtype=torch.bool), pad, torch.zeros(b, 1, dtype=torch.bool)], 1)
+        tokens.append(self.readout_token.expand(b, -1, -1) + self.type_emb[2])  # last: policy.py's layer hooks
+        h = self.final_norm(self.transformer(torch.cat(tokens, dim=1), src_key_padding_mask=mask))
         readout = self.readout(h[:, -1])
         out = self.head(readout).view(b, self.cfg.chunk_len, self.cfg.action_dim)
         return out[..., :6], out[..., 6], readout

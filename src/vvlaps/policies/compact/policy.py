@@ -100,7 +100,7 @@ class CompactPolicy:
         return list(self.ckpt.evaluated_unseen)
 
     def text_embedding(self, instruction: str) -> np.ndarray:
-        return text_encoder.encode([instruction], known=self._known)[0]
+        return text_encoder.instruction_input([instruction], self.cfg.text_tokens, known=self._known)[0]
 
     def warmup(self, batch_sizes: Sequence[int] = (1,)) -> float:
         """Nothing to compile: torch runs eagerly."""
@@ -117,7 +117,8 @@ class CompactPolicy:
         images = images_tensor([o.images for o in observations], self.cfg.cameras)
         proprio = torch.from_numpy(np.stack([o.proprio for o in observations]))
         proprio = (proprio - self._p_mean) / self._p_std
-        text = torch.from_numpy(self.text_embedding(instruction)).expand(len(observations), -1)
+        text = torch.from_numpy(self.text_embedding(instruction))
+        text = text.expand(len(observations), *text.shape)
         self._layer_tokens.clear()
         arm, grip, readout = self.model(images, proprio, text)
         if self.readout_layers != "last":

@@ -111,7 +111,7 @@ def train_policy(
         start = int(state["step"])
     else:  # built before the text encoder runs: loading it (on a cache miss) draws from torch's generator
         model, norm, start = CompactVLA(model_cfg).train(), data.normalizer(), 0
-    emb = text_encoder.encode(data.instructions)
+    emb = text_encoder.instruction_input(data.instructions, model_cfg.text_tokens)
     texts = torch.from_numpy(emb)
     if state is None and model_cfg.text_norm == "whiten":
         model.set_text_whitening(*map(torch.from_numpy, text_encoder.whitening(emb)))
