@@ -328,6 +328,12 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     # A grid run in pieces is carried as export files and merged back: the same rows, the same table.
     a, b, merged = tmp_path / "a.jsonl.gz", tmp_path / "b.sqlite", tmp_path / "merged.sqlite"
     assert main(["grid-export", "--db", str(db), "--out", str(a)]) == 0
+    one = tmp_path / "one_suite.jsonl.gz"
+    assert main(["grid-export", "--db", str(db), "--out", str(one), "--suites", rows[0]["suite"]]) == 0
+    assert f"exported {len(rows)} episodes" in capsys.readouterr().out  # every row of this one-suite grid
+    none = tmp_path / "none.jsonl.gz"
+    assert main(["grid-export", "--db", str(db), "--out", str(none), "--suites", "libero_10"]) == 2
+    assert "holds no episodes of libero_10; check --suites" in capsys.readouterr().err and not none.exists()
     with ResultStore(b) as half:  # the other half of a grid, as a second machine would hold it
         half.put_config(cfg["config_hash"], cfg["resolved"])
         for r in store_rows(db)[6:]:

@@ -169,7 +169,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_grid_export(args: argparse.Namespace) -> int:
     from vvlaps.store.transfer import export_store
 
-    n = export_store(args.db, args.out)
+    n = export_store(args.db, args.out, args.suites)
     print(f"exported {n} episodes of {args.db} to {args.out}")
     return 0
 
@@ -218,6 +218,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("grid-export", help="a results store as one portable .jsonl.gz (configs and episodes)")
     e.add_argument("--db", type=input_file, required=True)
     e.add_argument("--out", type=output_file, required=True, help="the .jsonl.gz to write (its folder must exist)")
+    e.add_argument("--suites", nargs="+", metavar="SUITE", help="only these suites' episodes (default: all)")
     e.set_defaults(func=_cmd_grid_export)
 
     m = sub.add_parser(

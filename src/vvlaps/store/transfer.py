@@ -23,11 +23,18 @@ from vvlaps.store.results import BOOL_COLUMNS, EPISODE_COLUMNS, JSON_COLUMNS, Re
 FORMAT = "vvlaps-grid-export/1"
 
 
-def export_store(db: str | Path, out: str | Path) -> int:
-    """Write every config and episode of ``db`` to ``out`` (.jsonl.gz); returns the number of episodes."""
+def export_store(db: str | Path, out: str | Path, suites: list[str] | None = None) -> int:
+    """Write every config and episode of ``db`` to ``out`` (.jsonl.gz), or those of ``suites`` only (one file per
+    row of a table, each holding the configs its episodes ran under); returns the number of episodes."""
     with ResultStore(db) as store:
         configs = [{"config_hash": c["config_hash"], "resolved": c["resolved"]} for c in store.configs()]
         rows = store.episodes(with_actions=True)
+    if suites:
+        rows = [r for r in rows if r["suite"] in suites]
+        if not rows:
+            raise ConfigError(f"{db} holds no episodes of {', '.join(suites)}", "check --suites against the grid's")
+        used = {r["config_hash"] for r in rows}
+        configs = [c for c in configs if c["config_hash"] in used]
     # (atomic: a stopped export leaves no truncated file under the name a later import would read)
     with atomic_path(out) as tmp, gzip.open(tmp, "wt", encoding="utf-8") as f:
         f.write(json.dumps({"format": FORMAT, "configs": configs}, sort_keys=True) + "\n")
