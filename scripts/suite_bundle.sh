@@ -19,6 +19,7 @@
 # beside the others (the library keeps to the noise-free ones),
 # TEXT_NORM the compact VLA's instruction map (none: the raw embeddings; whiten: `train-policy --text-norm`),
 # TEXT_TOKENS the per-token instruction embeddings it reads besides the pooled one (`train-policy --text-tokens`; 0),
+# GRIPPER_LEVELS 2 (open / closed) or 3 (open, half open, closed: `train-policy --gripper-levels`; 2),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
 # are tried for them, the policy never sees their instructions, its validations run them with
@@ -32,7 +33,7 @@
 set -euo pipefail
 SUITE=$1
 TARGET=$2
-given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS DART TEXT_NORM TEXT_TOKENS TASKS UNSEEN; do
+given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS DART TEXT_NORM TEXT_TOKENS GRIPPER_LEVELS TASKS UNSEEN; do
   [ -z "${!v:-}" ] || printf '%s=%s ' "$v" "${!v}"; done)  # (the model card's rebuild line)
 OUT=${OUT:-build/assets}
 PER_TASK=${PER_TASK:-50}
@@ -44,6 +45,7 @@ name=${NAME:-$SUITE}
 MAX_DEMOS=${MAX_DEMOS:-}
 TEXT_NORM=${TEXT_NORM:-none}
 TEXT_TOKENS=${TEXT_TOKENS:-0}
+GRIPPER_LEVELS=${GRIPPER_LEVELS:-2}
 DART=${DART:-}
 TASKS=${TASKS:-}
 tasks=(${TASKS:+--tasks "$TASKS"})
@@ -90,7 +92,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
       2>/dev/null || echo 0)
     ((at >= s)) || timed training vvlaps train-policy --data "${training_data[@]}" --out "$run/train" --steps "$MAX_STEPS" \
       --stop-after $((s - at)) --checkpoint-every "$EVERY" --seed 0 --threads 2 --text-norm "$TEXT_NORM" \
-      --text-tokens "$TEXT_TOKENS" \
+      --text-tokens "$TEXT_TOKENS" --gripper-levels "$GRIPPER_LEVELS" \
       ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
     timed validation vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"

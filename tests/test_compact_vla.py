@@ -257,3 +257,25 @@ def test_text_tokens_train_save_and_act(tiny_data, tmp_path, object_sim):
     meta = CompactConfig().to_json()
     del meta["text_tokens"]
     assert CompactConfig.from_json(meta).text_tokens == 0  # checkpoints from before the field
+
+
+@pytest.mark.sim
+def test_three_gripper_levels_keep_the_half_open_command(tiny_data, tmp_path, object_sim):
+    """libero_spatial's expert descends into the drawer half open (gripper 0) on 2780 of task 4's 8114 frames; a
+    binary head turns those into open. With three levels the class is learned and acted on as it was given."""
+    from vvlaps.policies.compact.train import gripper_class
+
+    assert gripper_class(torch.tensor([-1.0, -0.2, 0.0, 0.3, 1.0])).tolist() == [0, 1, 1, 1, 2]
+    train_policy([str(tiny_data)], tmp_path / "ck", replace(TINY, gripper_levels=3), _cfg(3), progress=False)
+    policy = CompactPolicy.load(tmp_path / "ck")
+    object_sim.reset(0)
+    obs = object_sim.observe(policy.cameras)
+    last = policy.model.head[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        for level, cls in ((0.0, 1), (1.0, 2), (-1.0, 0)):
+            last.bias.zero_()
+            last.bias.view(4, 9)[:, 6 + cls] = 5.0  # per chunk step: 6 arm dims, then the 3 gripper logits
+            assert np.all(policy.act([obs], object_sim.task.instruction).chunks[0, :, 6] == level)
+    with pytest.raises(ConfigError, match="gripper_levels 4 is not 2 or 3"):
+        CompactConfig(gripper_levels=4)

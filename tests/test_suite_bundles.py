@@ -48,6 +48,8 @@ def test_model_cards_rebuild_what_ships(name):
     assert whiten == (model.text_norm == "whiten"), f"{name}: the card's rebuild line and config.json disagree"
     tokens = f"TEXT_TOKENS={model.text_tokens}" in card or f"--text-tokens {model.text_tokens}" in card
     assert tokens or (model.text_tokens == 0 and "TEXT_TOKENS=" not in card), f"{name}: text_tokens disagree"
+    levels = f"GRIPPER_LEVELS={model.gripper_levels}" in card or f"--gripper-levels {model.gripper_levels}" in card
+    assert levels or (model.gripper_levels == 2 and "GRIPPER_LEVELS=" not in card), f"{name}: gripper levels disagree"
     if name in BUILDABLE_BUNDLES:
         assert BUILDABLE_BUNDLES[name] in card
 

@@ -84,7 +84,9 @@ def _kind(cls: type, f: dataclasses.Field, hint: Any, only_given: bool) -> dict[
     metavar = f.metadata.get("flag", f.name).lstrip("-").replace("-", "_").upper()  # what argparse would show
     kind: dict[str, Any] = {"default": default, "metavar": metavar}
     if "choices" in f.metadata:
-        return kind | {"choices": tuple(f.metadata["choices"]), "metavar": None}
+        choices = tuple(f.metadata["choices"])
+        typed = {"type": hint} if hint in (int, float) else {}  # "3" must parse to 3 before it is checked
+        return kind | typed | {"choices": choices, "metavar": None}
     if hint in (int, float):
         return kind | {"type": _NUMBERS[hint, f.metadata.get("range")]}
     return kind  # text: str fields, and the dataclass parses the rest

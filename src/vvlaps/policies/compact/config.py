@@ -32,6 +32,10 @@ class CompactConfig:
             sentence model's per-token embeddings (`text.encode_tokens`), as Octo reads its text model's tokens.
             The pooled one still drives the CNNs' FiLM (and is the one `text_norm` whitens). LIBERO's longest
             instruction is 21 tokens.
+        gripper_levels: 2: the gripper as open / closed (-1 / +1), one binary class as Octo's; 3: open, half open
+            (0), closed, one 3-way class. The experts descend half open where the open hand has no room (a bowl in
+            libero_spatial's drawer: the open outer finger ≤ 2 mm from the drawer's wall); a binary head reads that
+            as open and comes down on the wall (docs/design.md).
     """
 
     image_size: int = field(default=128, metadata={"range": "positive"})
@@ -53,6 +57,7 @@ class CompactConfig:
     head_hidden: int = 256
     text_norm: str = field(default="none", metadata={"choices": ("none", "whiten")})
     text_tokens: int = field(default=0, metadata={"range": "nonneg"})
+    gripper_levels: int = field(default=2, metadata={"choices": (2, 3)})
 
     def __post_init__(self) -> None:
         if self.image_size % (4 * 2 ** (len(self.cnn_channels) - 1)) != 0:
@@ -61,6 +66,8 @@ class CompactConfig:
             raise ConfigError(f"d_model {self.d_model} must be divisible by n_heads {self.n_heads}")
         if self.readout_dim < 1:
             raise ConfigError("readout_dim must be positive")
+        if self.gripper_levels not in (2, 3):
+            raise ConfigError(f"gripper_levels {self.gripper_levels} is not 2 or 3", "choose 2 (open/closed) or 3")
         if self.text_norm not in ("whiten", "none"):
             raise ConfigError(f"unknown text_norm '{self.text_norm}'", "choose whiten or none")
 

@@ -56,7 +56,8 @@ class CameraEncoder(nn.Module):
 class CompactVLA(nn.Module):
     """Inputs: images [B, n_cams, 3, S, S] (float, 0-255), proprio [B, P] (normalised), text [B, *cfg.text_shape].
 
-    Outputs: arm actions [B, H, 6] (normalised), gripper logits [B, H], readout [B, readout_dim].
+    Outputs: arm actions [B, H, 6] (normalised), gripper logits [B, H] (``gripper_levels`` 2) or [B, H, 3] (3:
+    open, half open, closed), readout [B, readout_dim].
     With ``text_norm="whiten"`` the instruction embedding first goes through a fixed affine map (buffers
     ``text_mean``, ``text_whiten``, saved with the weights) that `set_text_whitening` sets from the training
     instructions; until then it is the identity. With ``text_tokens`` the per-token rows after the first become
@@ -83,7 +84,7 @@ class CompactVLA(nn.Module):
         self.transformer = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
         self.final_norm = nn.LayerNorm(d)
         self.readout = nn.Sequential(nn.Linear(d, cfg.readout_dim), nn.LayerNorm(cfg.readout_dim))
-        out = cfg.chunk_len * cfg.action_dim
+        out = cfg.chunk_len * (cfg.action_dim - 1 + (1 if cfg.gripper_levels == 2 else cfg.gripper_levels))
         self.head = nn.Sequential(
             nn.Linear(cfg.readout_dim, cfg.head_hidden), nn.GELU(), nn.Linear(cfg.head_hidden, out)
         )
@@ -119,5 +120,5 @@ class CompactVLA(nn.Module):
         tokens.append(self.readout_token.expand(b, -1, -1) + self.type_emb[2])  # last: policy.py's layer hooks
         h = self.final_norm(self.transformer(torch.cat(tokens, dim=1), src_key_padding_mask=mask))
         readout = self.readout(h[:, -1])
-        out = self.head(readout).view(b, self.cfg.chunk_len, self.cfg.action_dim)
-        return out[..., :6], out[..., 6], readout
+        out = self.head(readout).view(b, self.cfg.chunk_len, -1)
+        return out[..., :6], (out[..., 6] if self.cfg.gripper_levels == 2 else out[..., 6:]), readout

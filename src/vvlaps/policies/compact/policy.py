@@ -29,7 +29,7 @@ READOUT_LAYERS = ("last", "mean", "concat")
 
 
 class CompactPolicy:
-    """The built-in VLA. ``act`` maps observations to 4x7 chunks (gripper ±1) and 768-d readouts."""
+    """The built-in VLA. ``act`` maps observations to 4x7 chunks (gripper ±1, or -1/0/+1) and 768-d readouts."""
 
     privileged = False
 
@@ -125,6 +125,9 @@ class CompactPolicy:
             per_layer = torch.stack(self._layer_tokens, dim=1)  # [B, layers, d]: the readout token after each layer
             readout = per_layer.mean(dim=1) if self.readout_layers == "mean" else per_layer.flatten(1)
         arm = (arm * self._a_std + self._a_mean).clamp(-1.0, 1.0)
-        gripper = torch.where(grip > 0, 1.0, -1.0)[..., None]  # LIBERO: +1 closes, -1 opens
+        if self.cfg.gripper_levels == 2:
+            gripper = torch.where(grip > 0, 1.0, -1.0)[..., None]  # LIBERO: +1 closes, -1 opens
+        else:
+            gripper = (grip.argmax(-1).float() - 1.0)[..., None]  # classes 0, 1, 2: -1 open, 0 half open, +1 closed
         chunks = torch.cat([arm, gripper], dim=-1)
         return PolicyOutput(chunks=chunks.numpy().astype(np.float32), readouts=readout.numpy().astype(np.float32))

@@ -52,6 +52,11 @@ def _load_optim(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor]) ->
     opt.load_state_dict(sd)
 
 
+def gripper_class(g: torch.Tensor) -> torch.Tensor:
+    """A 3-level gripper command's class: 0 open (-1), 1 half open (0), 2 closed (+1); between, the nearest."""
+    return (g > -0.5).long() + (g > 0.5).long()
+
+
 def batch_loss(
     model: CompactVLA,
     data: BCData,
@@ -70,11 +75,17 @@ def batch_loss(
     target = torch.from_numpy(data.actions[data.chunk_index[idx]])  # [B, H, 7]
     mask = torch.from_numpy(data.chunk_mask[idx]).float()
     arm_t = (target[..., :6] - torch.from_numpy(norm.action_mean)) / torch.from_numpy(norm.action_std)
-    grip_t = (target[..., 6] > 0).float()
     arm, grip, _ = model(images, proprio, text)
     denom = mask.sum().clamp(min=1.0)
     l_arm = ((arm - arm_t).abs().mean(-1) * mask).sum() / denom
-    l_grip = (torch.nn.functional.binary_cross_entropy_with_logits(grip, grip_t, reduction="none") * mask).sum() / denom
+    if model.cfg.gripper_levels == 2:
+        per = torch.nn.functional.binary_cross_entropy_with_logits(grip, (target[..., 6] > 0).float(), reduction="none")
+    else:
+        per = torch.nn.functional.cross_entropy(
+            grip.flatten(0, 1), gripper_class(target[..., 6]).flatten(), reduction="none"
+        )
+        per = per.view(mask.shape)
+    l_grip = (per * mask).sum() / denom
     loss = l_arm + cfg.gripper_loss_weight * l_grip
     return loss, {"loss": loss.item(), "arm_l1": l_arm.item(), "grip_bce": l_grip.item()}
 
