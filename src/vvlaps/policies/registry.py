@@ -57,13 +57,13 @@ BUILDABLE_BUNDLES = {
     "libero_object_paper": (
         "NAME=libero_object_paper PER_TASK=10 EVERY=100 MAX_STEPS=1500 VAL=10 scripts/suite_bundle.sh libero_object 37"
     ),
-    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows. 20 000
-    # steps on the raw instruction embeddings left tasks 4 and 5 at 0-2 of 5 and validation at 70 %; with
-    # whitened ones, 44 % after 10 000 steps. DART demonstrations, for the corner the policy cuts on the way
-    # down to a bowl in the drawer: results/bundles/, docs/design.md)
+    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows. On pooled
+    # instruction embeddings tasks 4 and 5 stayed at 0 of 5 and validation at best 70 % after 20 000 steps;
+    # per-token ones tell their instructions apart, and three gripper levels keep the expert's half-open descent
+    # into the drawer (task 4), which a binary gripper reads as open: docs/design.md, results/bundles/)
     "libero_spatial": (
-        "TAG=libero_spatial_dart20k EVERY=2000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 DART=0.1 "
-        "scripts/suite_bundle.sh libero_spatial 81"
+        "TAG=libero_spatial_tg20k EVERY=4000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 TEXT_TOKENS=24 "
+        "GRIPPER_LEVELS=3 scripts/suite_bundle.sh libero_spatial 81"
     ),
     # (validated every 4000 steps: each validation here takes ~2 min, 4000 training steps ~11; 57, 75, 81, 79, 68 %
     # after 4000 ... 20 000 steps; the shipped compact_libero_goal, results/bundles/libero_goal_s20k)
