@@ -20,6 +20,7 @@
 # TEXT_NORM the compact VLA's instruction map (none: the raw embeddings; whiten: `train-policy --text-norm`),
 # TEXT_TOKENS the per-token instruction embeddings it reads besides the pooled one (`train-policy --text-tokens`; 0),
 # GRIPPER_LEVELS 2 (open / closed) or 3 (open, half open, closed: `train-policy --gripper-levels`; 2),
+# MOVE_FROM_START 1: the frames before each demonstration's first motion learn that motion (`--move-from-start`),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
 # UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
 # are tried for them, the policy never sees their instructions, its validations run them with
@@ -33,7 +34,7 @@
 set -euo pipefail
 SUITE=$1
 TARGET=$2
-given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS DART TEXT_NORM TEXT_TOKENS GRIPPER_LEVELS TASKS UNSEEN; do
+given=$(for v in NAME TAG PER_TASK EVERY MAX_STEPS VAL VALUE_EPISODES MAX_DEMOS DART TEXT_NORM TEXT_TOKENS GRIPPER_LEVELS MOVE_FROM_START TASKS UNSEEN; do
   [ -z "${!v:-}" ] || printf '%s=%s ' "$v" "${!v}"; done)  # (the model card's rebuild line)
 OUT=${OUT:-build/assets}
 PER_TASK=${PER_TASK:-50}
@@ -93,7 +94,7 @@ for ((s = EVERY; s <= MAX_STEPS; s += EVERY)); do
     ((at >= s)) || timed training vvlaps train-policy --data "${training_data[@]}" --out "$run/train" --steps "$MAX_STEPS" \
       --stop-after $((s - at)) --checkpoint-every "$EVERY" --seed 0 --threads 2 --text-norm "$TEXT_NORM" \
       --text-tokens "$TEXT_TOKENS" --gripper-levels "$GRIPPER_LEVELS" \
-      ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"}
+      ${MAX_DEMOS:+--max-demos-per-task "$MAX_DEMOS"} ${MOVE_FROM_START:+--move-from-start}
     rm -rf "$run/step_$s" && cp -r "$run/train" "$run/step_$s"
     timed validation vvlaps eval-policy --policy "$run/step_$s" --suite "$SUITE" "${tasks[@]}" "${unseen[@]}" --random-resets "$VAL" --workers 2 --out "$val"
   fi

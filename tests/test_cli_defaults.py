@@ -149,7 +149,7 @@ def test_parsing_then_building_gives_the_dataclass_back(tmp_path, command):
 # rename a flag (metadata={"flag": ...} keeps the old one). A new field adds a flag: add it here.
 FLAGS = {
     "train-policy": "batch-size checkpoint-every d-model data gripper-levels image-size layers lr max-demos-per-task "
-    "out readout-dim seed steps stop-after text-norm text-tokens threads",
+    "move-from-start out readout-dim seed steps stop-after text-norm text-tokens threads",
     "train-value": "balance balance-seed batch-size bins data epochs hidden loss lr min-lr-ratio out policy seed "
     "shuffle-targets sigma-ratio split-seed",
     "grid": "address allow-suite-mismatch backend budgets conditions config db dry-run init-states library limits "

@@ -279,3 +279,43 @@ def test_three_gripper_levels_keep_the_half_open_command(tiny_data, tmp_path, ob
             assert np.all(policy.act([obs], object_sim.task.instruction).chunks[0, :, 6] == level)
     with pytest.raises(ConfigError, match="gripper_levels 4 is not 2 or 3"):
         CompactConfig(gripper_levels=4)
+
+
+@pytest.mark.sim
+def test_move_from_start_relabels_the_frames_before_the_first_motion(tiny_data, tmp_path):
+    """The expert holds still while a reset's objects settle (libero_spatial task 5: 12 steps): as recorded, those
+    frames teach the policy to hold still where it starts. With move_from_start they take the first motion's
+    chunk. (tiny_data's libero_object demos start moving at once: 12 still frames are put in front of them.)"""
+    from vvlaps.data.hdf5 import DemoFile, write_demos
+    from vvlaps.policies.compact.dataset import first_motion, load_bc_data
+
+    def held(d, n=12):  # n frames of the first one, with the arm still, in front
+        def pad(x):
+            return np.concatenate([x[:1].repeat(n, 0), x])
+
+        still = d.actions[:1].copy()
+        still[:, :6] = 0
+        obs = {k: pad(v) for k, v in d.obs.items()}
+        actions = np.concatenate([still.repeat(n, 0), d.actions])
+        return replace(d, actions=actions, obs=obs, states=pad(d.states), rewards=pad(d.rewards), dones=pad(d.dones))
+
+    with DemoFile(tiny_data) as f:
+        demos = [held(d) for d in f]
+        attrs = f.attrs
+    path = tmp_path / "held.hdf5"
+    write_demos(path, demos, attrs)
+    plain = load_bc_data([str(path)], 32, 4)
+    moved = load_bc_data([str(path)], 32, 4, move_from_start=True)
+    assert plain.fingerprint != moved.fingerprint  # a run resumed with the other setting is refused
+    starts = np.flatnonzero(np.diff(plain.text_index, prepend=-1) != 0)  # one demo per task
+    assert len(starts) == 2
+    for s in starts:
+        k = first_motion(plain.actions[s:])
+        assert k == 12
+        assert not np.abs(plain.actions[plain.chunk_index[s], :6]).any()  # the control: "hold still" is taught
+        np.testing.assert_array_equal(moved.chunk_index[s : s + k], s + k + np.arange(4)[None].repeat(k, 0))
+        assert np.abs(moved.actions[moved.chunk_index[s], :6]).any()
+    after = np.ones(len(plain), bool)
+    for s in starts:
+        after[s : s + 12] = False
+    np.testing.assert_array_equal(moved.chunk_index[after], plain.chunk_index[after])  # the rest is untouched

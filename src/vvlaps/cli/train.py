@@ -13,7 +13,16 @@ from vvlaps.value.config import REFINE_TARGETS, ValueTrainConfig
 
 # The fields `train-policy` takes as flags (the rest keep their defaults; render_mode comes from the data).
 MODEL_FLAGS = ("image_size", "readout_dim", "d_model", "n_layers", "text_norm", "text_tokens", "gripper_levels")
-TRAIN_FLAGS = ("steps", "batch_size", "lr", "seed", "max_demos_per_task", "checkpoint_every", "threads")
+TRAIN_FLAGS = (
+    "steps",
+    "batch_size",
+    "lr",
+    "seed",
+    "max_demos_per_task",
+    "move_from_start",
+    "checkpoint_every",
+    "threads",
+)
 VALUE_FLAGS = tuple(f.name for f in dataclasses.fields(ValueTrainConfig))  # every field
 
 

@@ -60,10 +60,11 @@ BUILDABLE_BUNDLES = {
     # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows. On pooled
     # instruction embeddings tasks 4 and 5 stayed at 0 of 5 and validation at best 70 % after 20 000 steps;
     # per-token ones tell their instructions apart, and three gripper levels keep the expert's half-open descent
-    # into the drawer (task 4), which a binary gripper reads as open: docs/design.md, results/bundles/)
+    # into the drawer (task 4), which a binary gripper reads as open; task 5's demonstrations hold still for 12
+    # steps at the start, which the policy learnt to do for ever (MOVE_FROM_START): docs/design.md, results/bundles/)
     "libero_spatial": (
-        "TAG=libero_spatial_tg20k EVERY=4000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 TEXT_TOKENS=24 "
-        "GRIPPER_LEVELS=3 scripts/suite_bundle.sh libero_spatial 81"
+        "TAG=libero_spatial_tgm20k EVERY=4000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 TEXT_TOKENS=24 "
+        "GRIPPER_LEVELS=3 MOVE_FROM_START=1 scripts/suite_bundle.sh libero_spatial 81"
     ),
     # (validated every 4000 steps: each validation here takes ~2 min, 4000 training steps ~11; 57, 75, 81, 79, 68 %
     # after 4000 ... 20 000 steps; the shipped compact_libero_goal, results/bundles/libero_goal_s20k)

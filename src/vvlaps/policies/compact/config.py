@@ -101,6 +101,10 @@ class TrainConfig:
         shift_pixels: random-shift augmentation (pad + random crop), as in DrQ.
         seed: initialisation, batch order and augmentation.
         max_demos_per_task: use at most this many demos per instruction; unset (None): every demo.
+        move_from_start: the frames before a demonstration's first arm motion (the expert holding still until a
+            reset's objects settle, `experts.basic.Settle`) take the chunk that starts at that motion as their
+            target. libero_spatial task 5's demonstrations hold still for 12 steps (3 chunks; the other tasks 4);
+            trained on them as they are, the policy held still at the reset for all 220 steps (docs/design.md).
         checkpoint_every: steps between checkpoints (a stopped run resumes from the last one).
         threads: torch CPU threads (0: torch's default).
     """
@@ -116,6 +120,7 @@ class TrainConfig:
     gripper_loss_weight: float = 0.5
     seed: int = field(default=0, metadata={"range": "nonneg"})
     max_demos_per_task: int | None = field(default=None, metadata={"range": "positive"})
+    move_from_start: bool = False
     checkpoint_every: int = field(default=1000, metadata={"range": "positive"})
     threads: int = field(default=0, metadata={"range": "nonneg"})
     extra: dict[str, Any] = field(default_factory=dict)

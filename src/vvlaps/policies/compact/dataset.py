@@ -51,8 +51,18 @@ def _resize(frames: np.ndarray, size: int) -> np.ndarray:
     return t.round().clamp(0, 255).byte().permute(0, 2, 3, 1).numpy()
 
 
+def first_motion(actions: np.ndarray) -> int:
+    """The index of a demonstration's first frame that moves the arm (0 if none does)."""
+    moving = np.abs(actions[:, :6]).max(1) > 0
+    return int(np.argmax(moving)) if moving.any() else 0
+
+
 def load_bc_data(
-    paths: Sequence[str | Path], image_size: int, chunk_len: int, max_demos_per_task: int | None = None
+    paths: Sequence[str | Path],
+    image_size: int,
+    chunk_len: int,
+    max_demos_per_task: int | None = None,
+    move_from_start: bool = False,
 ) -> BCData:
     """Read every demo of every file (official LIBERO files too); at most ``max_demos_per_task`` per instruction.
 
@@ -97,9 +107,14 @@ def load_bc_data(
                 acts.append(a)
                 tidx.append(np.full(t, instructions.index(ref.instruction)))
                 k = np.arange(t)[:, None] + np.arange(chunk_len)[None]
+                if move_from_start:  # (`TrainConfig.move_from_start`)
+                    start = first_motion(a)
+                    k[:start] = start + np.arange(chunk_len)[None]
                 cidx.append(offset + np.minimum(k, t - 1))
                 cmask.append(k < t)
                 fp.update(a.tobytes())
+                if move_from_start:
+                    fp.update(b"move_from_start")
                 offset += t
     return BCData(
         images=images,

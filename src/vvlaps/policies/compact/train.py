@@ -110,7 +110,9 @@ def train_policy(
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    data = load_bc_data(data_paths, model_cfg.image_size, model_cfg.chunk_len, cfg.max_demos_per_task)
+    data = load_bc_data(
+        data_paths, model_cfg.image_size, model_cfg.chunk_len, cfg.max_demos_per_task, cfg.move_from_start
+    )
     state = read_json(out / STATE_FILE)
     if state is not None and state.get("data_fingerprint") != data.fingerprint:
         raise ConfigError(f"{out} holds a run trained on other data", "choose a new --out or the same --data")
