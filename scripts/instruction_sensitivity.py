@@ -16,10 +16,10 @@ import json
 import numpy as np
 import torch
 
-from vvlaps.data.hdf5 import DemoFile, policy_view
+from vvlaps.data.hdf5 import DemoFile
 from vvlaps.policies.compact import load_checkpoint
 from vvlaps.policies.compact import text as text_encoder
-from vvlaps.policies.compact.dataset import IMAGE_KEYS, _resize
+from vvlaps.policies.compact.dataset import IMAGE_KEYS, camera_frames, demo_proprio
 from vvlaps.sim.suites import suite_instructions
 
 
@@ -31,9 +31,7 @@ def demo_frames(path: str, instruction: str, n: int, size: int) -> list[tuple[to
             if ref.instruction != instruction or len(out) == n:
                 continue
             obs = f.demo_group(ref.key)["obs"]
-            cams = [torch.from_numpy(policy_view(_resize(obs[k][()], size))).permute(0, 3, 1, 2) for k in IMAGE_KEYS]
-            proprio = np.concatenate([obs["ee_states"][()], obs["gripper_states"][()]], 1).astype(np.float32)
-            out.append((torch.stack(cams, 1), proprio))
+            out.append((torch.stack([camera_frames(obs, k, size) for k in IMAGE_KEYS], 1), demo_proprio(obs)))
     return out
 
 

@@ -72,6 +72,11 @@ class CompactConfig:
             raise ConfigError(f"unknown text_norm '{self.text_norm}'", "choose whiten or none")
 
     @property
+    def gripper_logits(self) -> int:
+        """Gripper outputs per chunk step: one binary logit (2 levels), or one logit per level."""
+        return 1 if self.gripper_levels == 2 else self.gripper_levels
+
+    @property
     def text_shape(self) -> tuple[int, ...]:
         """The shape of one instruction's input (`text.instruction_input`)."""
         return (1 + self.text_tokens, self.text_dim) if self.text_tokens else (self.text_dim,)

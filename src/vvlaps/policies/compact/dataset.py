@@ -51,6 +51,16 @@ def _resize(frames: np.ndarray, size: int) -> np.ndarray:
     return t.round().clamp(0, 255).byte().permute(0, 2, 3, 1).numpy()
 
 
+def camera_frames(obs, key: str, size: int) -> torch.Tensor:
+    """uint8[T, 3, S, S]: camera ``key`` of a demo's ``obs`` group at ``size``², as policies see it."""
+    return torch.from_numpy(policy_view(_resize(obs[key][()], size))).permute(0, 3, 1, 2)
+
+
+def demo_proprio(obs) -> np.ndarray:
+    """float32[T, 8]: end-effector state and gripper state, the policy's proprio input."""
+    return np.concatenate([obs["ee_states"][()], obs["gripper_states"][()]], 1).astype(np.float32)
+
+
 def first_motion(actions: np.ndarray) -> int:
     """The index of a demonstration's first frame that moves the arm (0 if none does)."""
     moving = np.abs(actions[:, :6]).max(1) > 0
@@ -98,12 +108,11 @@ def load_bc_data(
                     raise ConfigError(f"{path}:{ref.key} lacks obs/{missing[0]}", "a LIBERO-layout file has it")
                 t = ref.length
                 for c, key in enumerate(IMAGE_KEYS):
-                    view = policy_view(_resize(obs[key][()], image_size))  # [T, S, S, 3]
-                    images[offset : offset + t, c] = torch.from_numpy(view).permute(0, 3, 1, 2)
+                    images[offset : offset + t, c] = camera_frames(obs, key, image_size)
                 a = g["actions"][()].astype(np.float32)
                 if ref.instruction not in instructions:
                     instructions.append(ref.instruction)
-                prop.append(np.concatenate([obs["ee_states"][()], obs["gripper_states"][()]], 1).astype(np.float32))
+                prop.append(demo_proprio(obs))
                 acts.append(a)
                 tidx.append(np.full(t, instructions.index(ref.instruction)))
                 k = np.arange(t)[:, None] + np.arange(chunk_len)[None]

@@ -84,7 +84,7 @@ class CompactVLA(nn.Module):
         self.transformer = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
         self.final_norm = nn.LayerNorm(d)
         self.readout = nn.Sequential(nn.Linear(d, cfg.readout_dim), nn.LayerNorm(cfg.readout_dim))
-        out = cfg.chunk_len * (cfg.action_dim - 1 + (1 if cfg.gripper_levels == 2 else cfg.gripper_levels))
+        out = cfg.chunk_len * (cfg.action_dim - 1 + cfg.gripper_logits)
         self.head = nn.Sequential(
             nn.Linear(cfg.readout_dim, cfg.head_hidden), nn.GELU(), nn.Linear(cfg.head_hidden, out)
         )
@@ -121,4 +121,4 @@ class CompactVLA(nn.Module):
         h = self.final_norm(self.transformer(torch.cat(tokens, dim=1), src_key_padding_mask=mask))
         readout = self.readout(h[:, -1])
         out = self.head(readout).view(b, self.cfg.chunk_len, -1)
-        return out[..., :6], (out[..., 6] if self.cfg.gripper_levels == 2 else out[..., 6:]), readout
+        return out[..., :6], (out[..., 6] if self.cfg.gripper_logits == 1 else out[..., 6:]), readout

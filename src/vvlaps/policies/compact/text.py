@@ -3,7 +3,8 @@
 Two readings of an instruction: `encode`, the pooled sentence embedding (one vector), and `encode_tokens`, that
 vector followed by the model's per-token embeddings (Octo's language tokens are its text model's per-token
 embeddings, not a pooled vector). Loading sentence-transformers costs ~15 s, so both are cached: on disk
-(``$VVLAPS_CACHE/text/``) and inside each compact-VLA checkpoint for its training instructions.
+(``$VVLAPS_CACHE/text/``), in memory (a policy's known instructions) and inside each compact-VLA checkpoint for
+its training instructions.
 """
 
 from __future__ import annotations
