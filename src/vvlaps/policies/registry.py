@@ -72,9 +72,12 @@ BUILDABLE_BUNDLES = {
         "TAG=libero_goal_s20k EVERY=4000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 "
         "scripts/suite_bundle.sh libero_goal 88"
     ),
-    # (30 demos per task: libero_10's ~350-step demonstrations at 50 per task would be ~17 GB of training frames)
+    # (30 demos per task: libero_10's ~350-step demonstrations at 50 per task would be ~17 GB of training frames;
+    # libero_spatial's three options, since its expert also settles at the start and descends half open into the
+    # drawer of task 3, and its paired instructions differ in a word or two: "alphabet soup and the tomato sauce")
     "libero_10": (
-        "TAG=libero_10_s20k PER_TASK=30 EVERY=2000 MAX_STEPS=20000 VAL=10 scripts/suite_bundle.sh libero_10 38"
+        "TAG=libero_10_tgm20k PER_TASK=30 EVERY=4000 MAX_STEPS=20000 VAL=10 TEXT_TOKENS=24 GRIPPER_LEVELS=3 "
+        "MOVE_FROM_START=1 scripts/suite_bundle.sh libero_10 38"
     ),
     # (its 10 sampled tasks, `grid.presets.paper_cpu_grid`'s libero_90 sample; the expert cannot open task 6's
     # drawer, so that one has no demonstrations and runs unseen; 20 000 steps: on a 10 000-step schedule

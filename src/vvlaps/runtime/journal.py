@@ -32,6 +32,15 @@ def _key(job: Any) -> str:
     return json.dumps(dataclasses.asdict(job), sort_keys=True)
 
 
+def _last_byte(path: Path) -> bytes:
+    """The file's last byte (b"" if it is empty or absent), without reading the rest again."""
+    if not path.exists() or path.stat().st_size == 0:
+        return b""
+    with path.open("rb") as f:
+        f.seek(-1, os.SEEK_END)
+        return f.read(1)
+
+
 class EpisodeJournal:
     """Finished ``(job, outcome)`` pairs on disk, one line each, appended and flushed as they come in."""
 
@@ -65,11 +74,11 @@ class EpisodeJournal:
 
     def record(self, job: Any, outcome: Any) -> None:
         if self._file is None:
-            text = self.path.read_bytes() if self.path.exists() else b""
+            last = _last_byte(self.path)
             self._file = self.path.open("a")
-            if not text:
+            if not last:
                 self._file.write(json.dumps({"settings": self.settings}) + "\n")
-            elif not text.endswith(b"\n"):  # a line cut off by a kill: end it, so the next one stands alone
+            elif last != b"\n":  # a line cut off by a kill: end it, so the next one stands alone
                 self._file.write("\n")
         line = {"job": dataclasses.asdict(job), "outcome": dataclasses.asdict(outcome)}
         self._file.write(json.dumps(line) + "\n")
