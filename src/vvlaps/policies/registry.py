@@ -57,11 +57,13 @@ BUILDABLE_BUNDLES = {
     "libero_object_paper": (
         "NAME=libero_object_paper PER_TASK=10 EVERY=100 MAX_STEPS=1500 VAL=10 scripts/suite_bundle.sh libero_object 37"
     ),
-    # (11 value episodes per init state: spatial's short episodes need them for the paper's ~11k rows. On pooled
-    # instruction embeddings tasks 4 and 5 stayed at 0 of 5 and validation at best 70 % after 20 000 steps;
+    # (11 value episodes per init state: spatial's short episodes need them for rows of the paper's order, 16 284
+    # against its 28 580. On pooled instruction embeddings tasks 4 and 5 stayed at 0 of 5 and validation at best
+    # 70 % after 20 000 steps;
     # per-token ones tell their instructions apart, and three gripper levels keep the expert's half-open descent
     # into the drawer (task 4), which a binary gripper reads as open; task 5's demonstrations hold still for 12
-    # steps at the start, which the policy learnt to do for ever (MOVE_FROM_START): docs/design.md, results/bundles/)
+    # steps at the start, which the policy learnt to do for ever (MOVE_FROM_START): docs/design.md; 65, 70, 66, 80,
+    # 83 % after 4000 ... 20 000 steps; the shipped compact_libero_spatial, results/bundles/libero_spatial_tgm20k)
     "libero_spatial": (
         "TAG=libero_spatial_tgm20k EVERY=4000 MAX_STEPS=20000 VAL=10 VALUE_EPISODES=11 TEXT_TOKENS=24 "
         "GRIPPER_LEVELS=3 MOVE_FROM_START=1 scripts/suite_bundle.sh libero_spatial 81"
