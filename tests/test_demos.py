@@ -60,16 +60,11 @@ def test_demo_replays_in_the_simulator(demo_file, object_sim):
     assert sim.success and sim.episode_steps == len(d)
 
 
-def test_reader_handles_an_official_single_task_file(tmp_path):
-    """LIBERO's own files keep the instruction only in data.attrs['problem_info']."""
+def _random_demo(t: int, actions: np.ndarray | None = None, **ids) -> Demo:
     rng = np.random.default_rng(0)
-    t = 5
-    demo = Demo(
-        suite="",
-        task_id=-1,
-        instruction="",
-        seed=-1,
-        actions=rng.uniform(-1, 1, (t, 7)),
+    return Demo(
+        **{"suite": "", "task_id": -1, "instruction": "", "seed": -1, **ids},
+        actions=rng.uniform(-1, 1, (t, 7)) if actions is None else actions,
         obs={
             k: (
                 rng.integers(0, 255, (t, 8, 8, 3), dtype=np.uint8)
@@ -82,6 +77,12 @@ def test_reader_handles_an_official_single_task_file(tmp_path):
         rewards=np.zeros(t),
         dones=np.zeros(t),
     )
+
+
+def test_reader_handles_an_official_single_task_file(tmp_path):
+    """LIBERO's own files keep the instruction only in data.attrs['problem_info']."""
+    t = 5
+    demo = _random_demo(t)
     path = tmp_path / "KITCHEN_SCENE1_open_the_drawer_demo.hdf5"
     write_demos(path, [demo], {"problem_info": {"language_instruction": "open the drawer"}})
     with h5py.File(path, "a") as f:  # strip what only our writer adds
@@ -144,3 +145,20 @@ def test_dart_labels_are_the_noise_free_actions_of_the_noisy_run(tmp_path):
     generate_demos("libero_object", [0], out=tmp_path / "y.hdf5", keep_parts=True, **kw)  # (a crashed run's shards)
     with pytest.raises(ConfigError, match=r"recorded with other settings \(labels executed -> clean\)"):
         generate_demos("libero_object", [0], out=tmp_path / "y.hdf5", labels="clean", **kw)
+
+
+def test_demos_info_counts_the_still_start_and_the_half_open_frames(tmp_path, capsys):
+    """The two columns that decide `--move-from-start` and `--gripper-levels 3`, on actions whose answer is known:
+    3 still frames then motion, and 2 of the 10 gripper commands half open (0 and 0.4; -0.6 is open)."""
+    from test_errors import cli
+
+    actions = np.zeros((10, 7))
+    actions[3:, 0] = 0.2
+    actions[:, 6] = [-1, -1, -1, -0.6, 0.0, 0.4, 1, 1, 1, 1]
+    demo = _random_demo(10, actions, suite="libero_spatial", task_id=4, instruction="pick up the bowl", seed=0)
+    path = tmp_path / "demos.hdf5"
+    write_demos(path, [demo, demo], {"render_mode": "fast"})
+    proc = cli(capsys, "demos", "info", str(path))
+    assert proc.returncode == 0, proc.stderr
+    row = next(line for line in proc.stdout.splitlines() if "pick up" in line)
+    assert "3 (3)" in row and "4 of 20" in row and "libero_spatial" in proc.stdout, proc.stdout

@@ -37,32 +37,45 @@ def _cmd_demos_generate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demos_info(args: argparse.Namespace) -> int:
+    """Per task: counts and lengths, the still frames before the first arm motion (`--move-from-start`) and the
+    half-open gripper frames (`--gripper-levels 3`): what decides those two training options."""
+    import numpy as np
     from rich.console import Console
     from rich.table import Table
 
-    from vvlaps.data.hdf5 import DemoFile
+    from vvlaps.data.hdf5 import DemoFile, first_motion, half_open_frames
 
+    by_task: dict[tuple[str, int, str], list[tuple[int, int, int]]] = {}
     with DemoFile(args.file) as f:
         refs = f.refs()
         attrs = f.attrs
-    by_task: dict[tuple[str, int, str], list[int]] = {}
-    for r in refs:
-        by_task.setdefault((r.suite, r.task_id, r.instruction), []).append(r.length)
+        for r in refs:
+            a = f.demo_group(r.key)["actions"][()]
+            by_task.setdefault((r.suite, r.task_id, r.instruction), []).append(
+                (r.length, first_motion(a), half_open_frames(a))
+            )
+    suites = sorted({suite for suite, _, _ in by_task})
     table = Table(
         title=f"{args.file}: {len(refs)} demos, {sum(r.length for r in refs)} frames"
-        f" (render {attrs.get('render_mode', 'unknown')})"
+        f" (render {attrs.get('render_mode', 'unknown')}){': ' + suites[0] if len(suites) == 1 else ''}",
+        caption="length: min/mean/max frames; still: frames before the first arm motion, median (max); half open: "
+        "frames whose gripper command is nearer 0 than ±1",
     )
-    for col in ("suite", "task", "instruction", "demos", "min len", "mean len", "max len"):
-        table.add_column(col, justify="left" if col in ("suite", "instruction") else "right")
-    for (suite, task, instr), lens in sorted(by_task.items()):
+    many = len(suites) > 1
+    for col in ("suite",) * many + ("task", "demos", "length", "still", "half open", "instruction"):
+        table.add_column(
+            col, justify="left" if col in ("suite", "instruction") else "right", no_wrap=col != "instruction"
+        )
+    for (suite, task, instr), rows in sorted(by_task.items()):
+        lens, still, half = (np.array(c) for c in zip(*rows, strict=True))
         table.add_row(
-            suite or "-",
+            *(suite or "-",) * many,
             str(task) if task >= 0 else "-",
-            instr,
             str(len(lens)),
-            str(min(lens)),
-            f"{sum(lens) / len(lens):.0f}",
-            str(max(lens)),
+            f"{lens.min()}/{lens.mean():.0f}/{lens.max()}",
+            f"{int(np.median(still))} ({still.max()})",
+            f"{half.sum()} of {lens.sum()}",
+            instr,
         )
     Console().print(table)
     return 0

@@ -53,6 +53,19 @@ class Demo:
         return len(self.actions)
 
 
+def first_motion(actions: np.ndarray) -> int:
+    """The index of a demonstration's first frame that moves the arm (0 if none does)."""
+    moving = np.abs(actions[:, :6]).max(1) > 0
+    return int(np.argmax(moving)) if moving.any() else 0
+
+
+def half_open_frames(actions: np.ndarray) -> int:
+    """Frames whose gripper command is nearer 0 (half open) than -1 or +1: what a binary gripper class reads as
+    open and `train-policy --gripper-levels 3` keeps apart."""
+    g = actions[:, 6]
+    return int(((g > -0.5) & (g <= 0.5)).sum())  # (the class bounds of `compact.train.gripper_class`)
+
+
 def _json_attr(value: Any) -> dict[str, Any]:
     if isinstance(value, bytes):
         value = value.decode("utf-8")

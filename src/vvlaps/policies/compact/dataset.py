@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vvlaps.data.hdf5 import DemoFile, policy_view
+from vvlaps.data.hdf5 import DemoFile, first_motion, policy_view
 from vvlaps.errors import ConfigError
 from vvlaps.policies.compact.checkpoint import Normalizer
 
@@ -59,12 +59,6 @@ def camera_frames(obs, key: str, size: int) -> torch.Tensor:
 def demo_proprio(obs) -> np.ndarray:
     """float32[T, 8]: end-effector state and gripper state, the policy's proprio input."""
     return np.concatenate([obs["ee_states"][()], obs["gripper_states"][()]], 1).astype(np.float32)
-
-
-def first_motion(actions: np.ndarray) -> int:
-    """The index of a demonstration's first frame that moves the arm (0 if none does)."""
-    moving = np.abs(actions[:, :6]).max(1) > 0
-    return int(np.argmax(moving)) if moving.any() else 0
 
 
 def load_bc_data(
