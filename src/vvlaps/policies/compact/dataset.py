@@ -109,15 +109,14 @@ def load_bc_data(
                 prop.append(demo_proprio(obs))
                 acts.append(a)
                 tidx.append(np.full(t, instructions.index(ref.instruction)))
+                fp.update(a.tobytes())
                 k = np.arange(t)[:, None] + np.arange(chunk_len)[None]
-                if move_from_start:  # (`TrainConfig.move_from_start`)
+                if move_from_start:  # (`TrainConfig.move_from_start`; a run trained without it refuses to resume)
                     start = first_motion(a)
                     k[:start] = start + np.arange(chunk_len)[None]
+                    fp.update(b"move_from_start")
                 cidx.append(offset + np.minimum(k, t - 1))
                 cmask.append(k < t)
-                fp.update(a.tobytes())
-                if move_from_start:
-                    fp.update(b"move_from_start")
                 offset += t
     return BCData(
         images=images,
