@@ -75,8 +75,9 @@ BUILDABLE_BUNDLES = {
         "scripts/suite_bundle.sh libero_goal 88"
     ),
     # (30 demos per task: libero_10's ~350-step demonstrations at 50 per task would be ~17 GB of training frames;
-    # libero_spatial's three options, since its expert also settles at the start and descends half open into the
-    # drawer of task 3, and its paired instructions differ in a word or two: "alphabet soup and the tomato sauce")
+    # libero_spatial's three options: `vvlaps demos info` on its demonstrations gives 12 still frames at the start
+    # in all 30 of tasks 0, 1 and 7, 1388 half-open frames of task 3's 6391 (the bowl into the drawer), and its
+    # paired instructions differ in a word or two: "the alphabet soup and the tomato sauce")
     "libero_10": (
         "TAG=libero_10_tgm20k PER_TASK=30 EVERY=4000 MAX_STEPS=20000 VAL=10 TEXT_TOKENS=24 GRIPPER_LEVELS=3 "
         "MOVE_FROM_START=1 scripts/suite_bundle.sh libero_10 38"
