@@ -30,6 +30,7 @@ import numpy as np
 
 from vvlaps.errors import ConfigError
 from vvlaps.io import atomic_path
+from vvlaps.policies.compact.config import GRIPPER_CLASS_BOUNDS
 
 OBS_KEYS = ("agentview_rgb", "eye_in_hand_rgb", "ee_states", "gripper_states", "joint_states")
 
@@ -62,8 +63,9 @@ def first_motion(actions: np.ndarray) -> int:
 def half_open_frames(actions: np.ndarray) -> int:
     """Frames whose gripper command is nearer 0 (half open) than -1 or +1: what a binary gripper class reads as
     open and `train-policy --gripper-levels 3` keeps apart."""
+    low, high = GRIPPER_CLASS_BOUNDS
     g = actions[:, 6]
-    return int(((g > -0.5) & (g <= 0.5)).sum())  # (the class bounds of `compact.train.gripper_class`)
+    return int(((g > low) & (g <= high)).sum())
 
 
 def _json_attr(value: Any) -> dict[str, Any]:

@@ -7,6 +7,11 @@ from typing import Any
 
 from vvlaps.errors import ConfigError
 
+# The 3-level gripper's class bounds: a command g is open below the first, closed above the second, half open
+# between (the levels are -1, 0, +1; a bound halfway between two). `train.gripper_class` (torch) and
+# `data.hdf5.half_open_frames` (numpy, for `demos info`) both read these; this module does not import torch.
+GRIPPER_CLASS_BOUNDS = (-0.5, 0.5)
+
 
 @dataclass(frozen=True)
 class CompactConfig:

@@ -19,7 +19,7 @@ import torch
 from vvlaps.errors import ConfigError
 from vvlaps.policies.compact import text as text_encoder
 from vvlaps.policies.compact.checkpoint import Checkpoint, load_checkpoint, read_json, save_checkpoint
-from vvlaps.policies.compact.config import CompactConfig, TrainConfig
+from vvlaps.policies.compact.config import GRIPPER_CLASS_BOUNDS, CompactConfig, TrainConfig
 from vvlaps.policies.compact.dataset import BCData, load_bc_data, random_shift
 from vvlaps.policies.compact.model import CompactVLA
 from vvlaps.progress import JobProgress
@@ -54,7 +54,8 @@ def _load_optim(opt: torch.optim.Optimizer, tensors: dict[str, torch.Tensor]) ->
 
 def gripper_class(g: torch.Tensor) -> torch.Tensor:
     """A 3-level gripper command's class: 0 open (-1), 1 half open (0), 2 closed (+1); between, the nearest."""
-    return (g > -0.5).long() + (g > 0.5).long()
+    low, high = GRIPPER_CLASS_BOUNDS
+    return (g > low).long() + (g > high).long()
 
 
 def batch_loss(
