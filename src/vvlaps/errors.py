@@ -39,3 +39,7 @@ class StateMismatchError(VvlapsError, ValueError):
 
 class ConfigError(VvlapsError, ValueError):
     pass
+
+
+class WorkerCrashError(VvlapsError, RuntimeError):
+    pass

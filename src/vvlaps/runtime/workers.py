@@ -8,13 +8,16 @@ so consecutive episodes of a task reuse it) and every policy, library and value 
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
 import multiprocessing as mp
 import os
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import TYPE_CHECKING, Any, TypeVar
 
-from vvlaps.errors import ConfigError
+from vvlaps.errors import ConfigError, WorkerCrashError
 
 if TYPE_CHECKING:
     from vvlaps.runtime.journal import EpisodeJournal
@@ -134,6 +137,7 @@ def init_worker(parent: int, threads: int, pin_torch: bool = False) -> None:
     (before torch is imported, so its pool starts at this size); ``pin_torch=True`` (the grid's ``--threads``)
     calls ``torch.set_num_threads`` whatever the environment says.
     """
+    faulthandler.enable()  # a worker killed by a signal (a segfault in MuJoCo or GL) prints its Python stack
     if pin_torch:
         pin_torch_threads(threads)
     else:
@@ -157,8 +161,17 @@ def threads_per_worker(workers: int) -> int:
     return max(1, (os.cpu_count() or 1) // workers)
 
 
+# How often one job may take its worker process down (a segfault, the OOM killer) before the run stops. Two
+# libc heap-corruption segfaults in MuJoCo/EGL workers were seen in a few thousand episodes (a demo worker, a
+# validation worker); each broke the pool and ended the job, although the rerun gave the same results.
+WORKER_CRASH_RETRIES = 2
+
+
 def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> Iterator[tuple[J, R]]:
-    """Yield ``(job, fn(job))`` as jobs finish; ``workers == 1`` runs in this process (easy to debug)."""
+    """Yield ``(job, fn(job))`` as jobs finish; ``workers == 1`` runs in this process (easy to debug).
+
+    A worker that dies takes the pool's in-flight jobs with it: a fresh pool runs them again (jobs are seeded,
+    so a rerun gives the same result), up to `WORKER_CRASH_RETRIES` times for any one job."""
     jobs = list(jobs)
     if workers < 1:
         raise ConfigError(f"--workers must be at least 1, got {workers}")
@@ -167,21 +180,40 @@ def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> I
             yield job, fn(job)
         return
     n = min(workers, len(jobs) or 1)
-    with spawn_pool(n, threads_per_worker(n)) as pool:
-        pending: dict[Future, J] = {}
-        queue = iter(jobs)
-        for job in queue:  # keep at most 2 jobs per worker in flight so results stream in order-ish
-            pending[pool.submit(fn, job)] = job
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                job = pending.pop(fut)
-                yield job, fut.result()
-                nxt = next(queue, None)
-                if nxt is not None:
-                    pending[pool.submit(fn, nxt)] = nxt
+    queue: deque[int] = deque(range(len(jobs)))
+    crashes = [0] * len(jobs)
+    while queue:
+        with spawn_pool(n, threads_per_worker(n)) as pool:
+            lost = yield from _drain(pool, fn, jobs, queue, 2 * n)
+        for i in lost:
+            crashes[i] += 1
+            if crashes[i] > WORKER_CRASH_RETRIES:
+                raise WorkerCrashError(
+                    f"a worker process died {crashes[i]} times running job {jobs[i]!r}",
+                    "run it with --workers 1 to see where it crashes",
+                )
+        if lost:
+            print(f"[workers] a worker process died; running its {len(lost)} in-flight job(s) again", flush=True)
+        queue.extendleft(reversed(lost))
+
+
+def _drain(pool: ProcessPoolExecutor, fn: Callable[[J], R], jobs: list[J], queue: deque[int], in_flight: int):
+    """Run the queued jobs (indices into ``jobs``) on ``pool``, at most ``in_flight`` at once so results stream in
+    order-ish, yielding ``(job, result)``; return the indices a dead worker took down (the pool is then broken)."""
+    pending: dict[Future, int] = {}
+    lost: list[int] = []
+    while pending or (queue and not lost):
+        while queue and len(pending) < in_flight and not lost:
+            i = queue.popleft()
+            pending[pool.submit(fn, jobs[i])] = i
+        done, _ = wait(pending, return_when=FIRST_COMPLETED)
+        for fut in done:
+            i = pending.pop(fut)
+            if isinstance(fut.exception(), BrokenProcessPool):
+                lost.append(i)
+            else:
+                yield jobs[i], fut.result()
+    return sorted(lost)
 
 
 def run_episodes(

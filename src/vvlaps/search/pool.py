@@ -12,6 +12,7 @@ but its (lazily built) env and policy.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import multiprocessing as mp
 import time
 from collections import deque
@@ -136,6 +137,7 @@ def _worker_main(conn: Connection, task, render: str, make_policy=None) -> None:
     from vvlaps.search.cache import LRU
     from vvlaps.sim.libero import LiberoSimulator
 
+    faulthandler.enable()  # a worker killed by a signal (a segfault in MuJoCo or GL) prints its Python stack
     sim, policy, known = None, None, LRU(4096)  # ~3 KB an entry for a 768-d readout
     if make_policy is not None:
         import torch
