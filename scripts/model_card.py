@@ -175,7 +175,9 @@ def main() -> None:
     lines = header(a.bundle.name, a.suite, a.target, meta, a.bundle, ev) + choice_section(choice)
     lines += value_section(report, head) + library_section(lib)
     lines += ["## Rebuild", "", "```bash", a.command, "```", ""]
-    lines.append(" ".join(part for part in (timings(a.reports), f"Reports: `{a.reports}`.") if part))
+    # Where the reports are committed (the build's own folder is a local path a reader does not have).
+    shipped = f"Reports: `results/bundles/{a.reports.name}/`."
+    lines.append(" ".join(part for part in (timings(a.reports), shipped) if part))
     out = a.out or a.bundle / "MODEL_CARD.md"
     out.write_text("\n".join(lines) + "\n")
     print(f"wrote {out}")
