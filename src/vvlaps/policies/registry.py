@@ -77,7 +77,8 @@ BUILDABLE_BUNDLES = {
     # (30 demos per task: libero_10's ~350-step demonstrations at 50 per task would be ~17 GB of training frames;
     # libero_spatial's three options: `vvlaps demos info` on its demonstrations gives 12 still frames at the start
     # in all 30 of tasks 0, 1 and 7, 1388 half-open frames of task 3's 6391 (the bowl into the drawer), and its
-    # paired instructions differ in a word or two: "the alphabet soup and the tomato sauce")
+    # paired instructions differ in a word or two: "the alphabet soup and the tomato sauce"; 7, 17, 24, 33, 32 %
+    # after 4000 ... 20 000 steps; the shipped compact_libero_10, results/bundles/libero_10_tgm20k)
     "libero_10": (
         "TAG=libero_10_tgm20k PER_TASK=30 EVERY=4000 MAX_STEPS=20000 VAL=10 TEXT_TOKENS=24 GRIPPER_LEVELS=3 "
         "MOVE_FROM_START=1 scripts/suite_bundle.sh libero_10 38"
