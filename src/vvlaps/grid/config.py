@@ -59,7 +59,7 @@ class GridConfig:
         suite_tasks: per-suite task selections (the paper: ``{libero_90: {sample: 10, seed: 0}}``).
         init_states: fixed init-state ids, e.g. ``0-9``.
         budgets: wall-time budgets in seconds of each planned episode.
-        seeds: episode seeds (search sampling; the VLA is deterministic).
+        seeds: episode seeds (search sampling; the VLA is deterministic), e.g. ``0,1`` or ``0-4``.
         search_preset: the MCTS preset (`vvlaps.search.config`: paper, vlaps-public, reference, debug, ...).
         search: MCTS overrides on top of the preset (YAML ``{c_puct: 1.4}``, flag ``c_puct=1.4``): checked and
             typed against `SearchConfig` here, so the field holds typed values.
@@ -121,7 +121,7 @@ class GridConfig:
         set_(self, "conditions", tuple(str(c) for c in _as_list(self.conditions, "conditions")))
         set_(self, "suites", tuple(str(s) for s in _as_list(self.suites, "suites")))
         set_(self, "budgets", tuple(_number(b, "budgets") for b in _as_list(self.budgets, "budgets")))
-        set_(self, "seeds", tuple(_integer(s, "seeds") for s in _as_list(self.seeds, "seeds")))
+        set_(self, "seeds", tuple(s for v in _as_list(self.seeds, "seeds") for s in _seed_range(v)))
         set_(self, "suite_tasks", dict(self.suite_tasks or {}))
         if isinstance(self.policy, dict):
             set_(self, "policy", {str(k): str(v) for k, v in self.policy.items()})
@@ -293,6 +293,17 @@ def _number(v: Any, what: str) -> float:
     if not math.isfinite(x):
         raise ConfigError(f"grid config: {what} holds {v!r}, not a finite number")
     return x
+
+
+def _seed_range(v: Any) -> list[int]:
+    """One ``seeds`` item: an integer, or a range ``"0-4"`` as `--tasks` takes (a leading minus is a negative seed,
+    which validation refuses)."""
+    a, dash, b = str(v).strip().partition("-") if isinstance(v, str) else ("", "", "")
+    if not (dash and a.isdigit() and b.isdigit()):
+        return [_integer(v, "seeds")]
+    if int(b) < int(a):
+        raise ConfigError(f"grid config: seeds range '{v}' runs backwards", f"write {b}-{a}")
+    return list(range(int(a), int(b) + 1))
 
 
 def _integer(v: Any, what: str) -> int:
