@@ -263,7 +263,7 @@ def test_startup_stays_light():
 def test_grid_seeds_take_ranges_as_tasks_do():
     assert GridConfig(seeds="0-2,5").seeds == (0, 1, 2, 5)
     assert GridConfig(seeds=[3, "7"]).seeds == (3, 7)  # YAML lists keep working
-    with pytest.raises(ConfigError, match="seeds range '4-1' runs backwards; write 1-4"):
+    with pytest.raises(ConfigError, match="seed range '4-1' runs backwards; write 1-4"):
         GridConfig(seeds="4-1")
     with pytest.raises(ConfigError, match="seeds must be >= 0"):
         GridConfig(seeds="-1")  # a negative seed, not a range

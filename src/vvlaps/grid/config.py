@@ -296,14 +296,14 @@ def _number(v: Any, what: str) -> float:
 
 
 def _seed_range(v: Any) -> list[int]:
-    """One ``seeds`` item: an integer, or a range ``"0-4"`` as `--tasks` takes (a leading minus is a negative seed,
-    which validation refuses)."""
+    """One ``seeds`` item: an integer, or a range ``"0-4"`` read by `parse_ids` as `--tasks` is (a leading minus is
+    a negative seed, which validation refuses)."""
     a, dash, b = str(v).strip().partition("-") if isinstance(v, str) else ("", "", "")
     if not (dash and a.isdigit() and b.isdigit()):
         return [_integer(v, "seeds")]
-    if int(b) < int(a):
-        raise ConfigError(f"grid config: seeds range '{v}' runs backwards", f"write {b}-{a}")
-    return list(range(int(a), int(b) + 1))
+    from vvlaps.sim.suites import parse_ids
+
+    return parse_ids(str(v), None, "seed")
 
 
 def _integer(v: Any, what: str) -> int:

@@ -194,8 +194,9 @@ def list_tasks(suite: str) -> list[TaskSpec]:
     return [get_task(suite, i) for i in range(num_tasks(suite))]
 
 
-def parse_ids(text: str, valid: int, what: str) -> list[int]:
-    """``"0-9"``, ``"0,3,6,9"`` or ``"2"`` -> task or init-state ids, each checked against ``range(valid)``.
+def parse_ids(text: str, valid: int | None, what: str) -> list[int]:
+    """``"0-9"``, ``"0,3,6,9"`` or ``"2"`` -> task or init-state ids, each checked against ``range(valid)`` (seeds:
+    ``valid=None``, no upper bound).
 
     The one parser of id lists (CLI flags and grid configs): an empty list, a backward range like ``5-2`` or an id
     listed twice is a mistake, not a request for nothing (or for the same episode twice).
@@ -214,7 +215,7 @@ def parse_ids(text: str, valid: int, what: str) -> list[int]:
         ids.extend(range(lo, hi + 1))
     if not ids:
         raise ConfigError(f"empty {what} list '{text}'", fix)
-    bad = [i for i in ids if not 0 <= i < valid]
+    bad = [i for i in ids if i < 0 or (valid is not None and i >= valid)]
     if bad:
         raise ConfigError(f"{what} {bad[0]} is out of range", f"valid {what}s are 0-{valid - 1}")
     if len(set(ids)) < len(ids):
