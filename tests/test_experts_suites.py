@@ -33,6 +33,9 @@ CASES = [
     # leaves the wrist room (failed before: the hand met the cabinet's top, then joint 7's limit).
     ("libero_90", 3, 0),
     ("libero_90", 42, 0),  # the pan dragged by its handle under the shelf's board (failed before)
+    # The bottom drawer dragged open by its bar's top, the level hand's fingers slid in under the middle drawer's
+    # bar (0/50 before with every grasp of the bar: docs/design.md).
+    ("libero_90", 6, 0),
     # The mug stood in front of the microwave, then held level by its handle and slid in through the side opening
     # (0/50 before: from above, the hand met the microwave's top), and the door shut.
     ("libero_10", 9, 0),

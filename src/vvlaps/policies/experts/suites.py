@@ -9,7 +9,7 @@ import numpy as np
 from vvlaps.policies.experts.articulated import OpenDrawer, PushDrawer, drawer_drop_point
 from vvlaps.policies.experts.basic import Settle
 from vvlaps.policies.experts.door import CloseDoor
-from vvlaps.policies.experts.drawer_drag import DragDrawer, clear_of_drawer
+from vvlaps.policies.experts.drawer_drag import DragDrawer, LevelDrag, clear_of_drawer
 from vvlaps.policies.experts.geometry import site_half_extents
 from vvlaps.policies.experts.grasps import BoxGrasp, MugGrasp, RimGrasp
 from vvlaps.policies.experts.handle_geometry import StagingPoint
@@ -138,6 +138,9 @@ def skills_for(
     """The skills that make one BDDL goal predicate true (``place_offset``: see `PickPlaceParams`; ``drag_top``:
     put things into a top drawer by `drag_into_top_drawer`)."""
     kind = pred[0]
+    if kind == "open" and is_drawer_region(pred[1]) and pred[1].endswith("_bottom_region"):
+        # no grasp of the bar fits under the middle drawer's (libero_90 task 6): dragged by the level hand
+        return [LevelDrag(joint=drawer_joint(pred[1])[1], goal_q=-0.15)]
     if kind == "open" and is_drawer_region(pred[1]):
         fixture, joint = drawer_joint(pred[1])
         return [OpenDrawer(joint=joint, fixture=fixture, goal_q=-0.15)]
