@@ -22,7 +22,8 @@
 # GRIPPER_LEVELS 2 (open / closed) or 3 (open, half open, closed: `train-policy --gripper-levels`; 2),
 # MOVE_FROM_START 1: the frames before each demonstration's first motion learn that motion (`--move-from-start`),
 # TASKS the task ids the bundle is built and measured on (all; libero_90: its 10 sampled tasks, `docs/design.md`),
-# UNSEEN the ones among them the expert has no demonstrations of (libero_90: 6, which it cannot open): no demos
+# UNSEEN the ones among them built without demonstrations (the shipped libero_90 bundle: 6, built before the
+# expert could open that drawer; a rebuild can leave UNSEEN unset): no demos
 # are tried for them, the policy never sees their instructions, its validations run them with
 # --allow-suite-mismatch, and the chosen checkpoint's config.json lists them as `evaluated_unseen`, so that the
 # bundle's evaluation, value rollouts and grid row run them without that flag, counted as they come out (the
