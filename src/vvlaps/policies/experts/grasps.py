@@ -20,6 +20,11 @@ Orient = Callable[[np.ndarray, float], np.ndarray]  # (grip position, yaw) -> gr
 Room = Callable[[np.ndarray, float], float]  # (grip position, yaw) -> clearance of the hand at the place
 
 MAX_OPENING = 0.074  # widest object the pads can close across, with a little play
+# A bowl whose axis leans more than this (rad) is held at its rim's highest point. libero_spatial task 5's bowl rests
+# 12.1° tilted on the ramekin: held on its tilt axis, where the wall stays vertical, it slipped out on the lift,
+# 2-3 times until the step limit, in 16 of seeded resets 0-49 and 9 of 50-99; at the high side 0 and 1 (at the
+# low side 7 of 0-49). libero_spatial's other bowls lean at most 1.3° (seeded resets 0-4, measured).
+TILTED = 0.1
 
 
 def wrap_yaw(yaw: float) -> float:
@@ -124,9 +129,9 @@ class BoxGrasp:
 class RimGrasp:
     """Pinch the wall of a bowl (or a mug) at its rim, the fingers closing radially.
 
-    The rim point is chosen once per attempt among ``n`` angles: the wall must be near vertical there (a tilted
-    bowl is held on its tilt axis, where the wall stays vertical), the outer finger needs free space, and points
-    facing the robot (-x) are preferred because the arm reaches them without twisting. ``radius`` is the wall's
+    The rim point is chosen once per attempt among ``n`` angles: the wall must be near vertical there, the outer
+    finger needs free space, and points facing the robot (-x) are preferred because the arm reaches them without
+    twisting. A bowl tilted more than `TILTED` is held where its rim stands highest instead. ``radius`` is the wall's
     distance from the object's axis at grasp height, ``depth`` how far below the rim top the pads close.
     """
 
@@ -164,6 +169,9 @@ class RimGrasp:
         """(best local rim angle, the hand's room there) for the open or half-open hand."""
         best, best_score, best_space = 0.0, -np.inf, 0.0
         hand_yaw = float(np.arctan2(-scene.eef_mat[0, 0], scene.eef_mat[1, 0]))
+        tilted = float(quat_mat(scene.objects[obj].quat)[2, 2]) < np.cos(TILTED)
+        # upright: the flattest wall, a little for the height; tilted: the rim's height outweighs the rest
+        flat_gain, height_gain = (0.0, 200.0) if tilted else (3.0, 2.0)
         for k in range(self.n):
             a = 2 * np.pi * k / self.n
             if any(abs(np.angle(np.exp(1j * (a - b)))) < 1.0 for b in self.avoid):
@@ -181,11 +189,11 @@ class RimGrasp:
             turn = abs(wrap_yaw(closing_yaw(radial) - hand_yaw))  # how far the hand must turn
             reach = float(np.linalg.norm(point[:2] - scene.robot_base[:2]))  # top-down grasps fail beyond ~0.8 m
             score = (
-                3.0 * flat
+                flat_gain * flat
                 + 8.0 * min(space, 0.03)
                 - 200.0 * max(self.narrow_below - space, 0.0)  # a hand that would touch outweighs facing and turn
                 + 0.3 * facing
-                + 2.0 * point[2]
+                + height_gain * point[2]
                 - 0.2 * turn
                 - 10.0 * max(reach - 0.7, 0.0)
             )
