@@ -19,6 +19,9 @@ from vvlaps.sim import get_task
 
 CASES = [
     ("libero_spatial", 0, 0),  # bowl rim grasp -> plate
+    # The bowl resting 12.1° tilted on the ramekin, held at its rim's highest point (on its tilt axis it slipped out
+    # on every lift until the step limit here).
+    ("libero_spatial", 5, 0),
     ("libero_goal", 0, 0),  # pull a drawer open by its handle
     ("libero_goal", 7, 0),  # turn the stove knob
     ("libero_goal", 5, 2),  # push the plate along an L-shaped path
