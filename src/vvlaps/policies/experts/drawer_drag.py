@@ -187,6 +187,7 @@ class LevelDrag(Phased):
     standoff: float = 0.06  # the reach point this far out in front of the bar ...
     clear: float = 0.012  # ... and this far over the place on the bar (the insert too)
     max_phase_chunks: int = 30
+    _before_retreat: ClassVar[tuple[LevelPhase, ...]] = tuple(LevelPhase)[:5]  # turn ... pull
 
     def __call__(self, scene: Scene, chunk_len: int) -> np.ndarray | None:
         self.tick()
@@ -205,8 +206,6 @@ class LevelDrag(Phased):
         if (q - self.goal_q) * self.direction >= -self.coast and self.phase in self._before_retreat:
             self.go(LevelPhase.RETREAT)
         return self.run_phases(LevelNow(scene, q, on_bar, top, out, mat))
-
-    _before_retreat = (LevelPhase.TURN, LevelPhase.REACH, LevelPhase.INSERT, LevelPhase.LOWER, LevelPhase.PULL)
 
     def _standoff(self, now: LevelNow) -> np.ndarray:
         return now.on_bar + now.out * self.standoff + np.array([0.0, 0.0, self.clear])
