@@ -211,7 +211,7 @@ def drag_into_top_drawer(obj: str, region: str, place_offset: tuple[float, float
 def plan_goal(task: TaskSpec) -> list[Skill]:
     """libero_goal: one scene, ten goals; each predicate maps to a skill. Its wooden cabinet's top drawer is
     dragged open (`drag_into_top_drawer`); libero_10's and libero_90's drawers keep the handle grasp, which is
-    what their tables were measured with."""
+    what their tables were measured with, but for opening a bottom drawer (`LevelDrag`, in `skills_for`)."""
     skills: list[Skill] = [Settle()]
     for pred in task.problem.goal:
         skills.extend(skills_for(pred, drag_top=True))
