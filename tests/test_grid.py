@@ -30,8 +30,10 @@ from vvlaps.search.record import load_tree
 pytestmark = pytest.mark.sim
 
 LIBRARY = "vlaps-public"  # shipped in the package
+CONDS = ("vla", "vlaps", "vvlaps")
 SECTIONS = (
     "Success by suite, condition and budget",
+    "Paired comparisons: the same episodes under two conditions",
     "Per-task success",
     "Failure modes",
     "Search statistics and time split",
@@ -287,6 +289,9 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
         (cell_json,) = [c for c in summary["cells"] if c["condition"] == cond]  # the same numbers as JSON
         assert (cell_json["episodes"], cell_json["failures"], cell_json["root_level_timeouts"]) == (4, len(fails), rlt)
         assert len(cell_json["failed_episodes"]) == len(fails) and (cell_json["budget_s"] is None) == (cond == "vla")
+    won = {c: {(r["task_id"], r["init_state"]): r["success"] for r in rows if r["condition"] == c} for c in CONDS}
+    (pair,) = [p for p in summary["paired"] if (p["a"], p["b"]) == ("vlaps", "vvlaps")]  # the same episodes, paired
+    assert pair["pairs"] == 4 and pair["only_b"] == sum(won["vvlaps"][k] and not won["vlaps"][k] for k in won["vlaps"])
     assert "| **average** |" in md and "Wilson" in md
     for task in ("pick up the alphabet soup and place it in the basket", "pick up the cream cheese"):
         assert task in md
@@ -297,7 +302,7 @@ def test_three_condition_grid_then_report_with_every_section(art, tmp_path, caps
     assert len(links) == 12 and all((out / link).resolve().is_file() for link in links)
     assert (
         page.count('.mp4">') == 12
-        and page.count("<table>") == sum(ln.startswith("|---") for ln in md.splitlines()) == 9
+        and page.count("<table>") == sum(ln.startswith("|---") for ln in md.splitlines()) == 10
     )
     assert cfg["config_hash"] in md and "not the LIBERO protocol" in md  # provenance flags --max-steps
 

@@ -32,6 +32,7 @@ from vvlaps.report.aggregate import (
     wilson,
 )
 from vvlaps.report.markup import Image, Link, Section, Table, to_html, to_markdown
+from vvlaps.report.paired import paired_section, paired_summaries
 from vvlaps.report.shift import shift_section
 from vvlaps.report.summary import cell_summaries
 from vvlaps.report.trees import trees_section
@@ -399,6 +400,7 @@ def build_report(
     plots.time_split_plot(rows, out / "time_split.png")
     sections = [
         success_section(rows),
+        *([paired] if (paired := paired_section(rows)) is not None else []),
         *([shift] if (shift := shift_section(rows, out)) is not None else []),
         per_task_section(rows, task_suites or suites_in(rows)),
         failure_section(rows),
@@ -422,7 +424,12 @@ def build_report(
     with atomic_path(out / "report.html") as tmp:
         tmp.write_text(to_html(title, intro, sections), encoding="utf-8")
     revisions = sorted({str(r.get("git_revision")) for r in rows})
-    summary = {"store": str(db), "cells": cell_summaries(rows), "episode_revisions": revisions}
+    summary = {
+        "store": str(db),
+        "cells": cell_summaries(rows),
+        "paired": paired_summaries(rows),
+        "episode_revisions": revisions,
+    }
     write_json(out / "summary.json", summary | {"provenance": provenance()})
     return {
         "episodes": len(rows),
