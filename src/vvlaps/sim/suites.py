@@ -217,7 +217,8 @@ def parse_ids(text: str, valid: int | None, what: str) -> list[int]:
         raise ConfigError(f"empty {what} list '{text}'", fix)
     bad = [i for i in ids if i < 0 or (valid is not None and i >= valid)]
     if bad:
-        raise ConfigError(f"{what} {bad[0]} is out of range", f"valid {what}s are 0-{valid - 1}")
+        valid_ids = ">= 0" if valid is None else f"0-{valid - 1}"
+        raise ConfigError(f"{what} {bad[0]} is out of range", f"valid {what}s are {valid_ids}")
     if len(set(ids)) < len(ids):
         twice = next(i for i in ids if ids.count(i) > 1)
         raise ConfigError(f"{what} {twice} is listed twice in '{text}'", "list each id once")

@@ -24,6 +24,7 @@ import numpy as np
 from vvlaps.policies.experts.articulated import opening_direction, outermost_box
 from vvlaps.policies.experts.basic import Phased
 from vvlaps.policies.experts.geometry import wrist_half_turn
+from vvlaps.policies.experts.grasps import FINGER_HALF_DEPTH, TIP_PAST_SITE
 from vvlaps.policies.experts.handle_geometry import level_mat
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, axis_rotation, rotation_error, xy_dist, yawed
 from vvlaps.sim.types import Scene
@@ -129,12 +130,6 @@ class DragDrawer(Phased):
 
     def idle(self, now: DragNow) -> np.ndarray:
         return self.move(now.scene, now.scene.eef_pos, CLOSE, now.mat, fine=False)
-
-
-# The Panda's finger, measured on robosuite's collision mesh: its half thickness across the hand (the level hand's
-# vertical), and how far the fingertips reach past the grip site.
-FINGER_HALF_DEPTH = 0.0136
-TIP_PAST_SITE = 0.013
 
 
 class LevelPhase(StrEnum):

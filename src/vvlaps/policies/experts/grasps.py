@@ -20,6 +20,10 @@ Orient = Callable[[np.ndarray, float], np.ndarray]  # (grip position, yaw) -> gr
 Room = Callable[[np.ndarray, float], float]  # (grip position, yaw) -> clearance of the hand at the place
 
 MAX_OPENING = 0.074  # widest object the pads can close across, with a little play
+# The Panda's finger, measured on robosuite's collision mesh: how far the fingertips reach past the grip site, and
+# the finger's half thickness across the hand (a level hand's vertical).
+TIP_PAST_SITE = 0.013
+FINGER_HALF_DEPTH = 0.0136
 # A bowl whose axis leans more than this (rad) is held at its rim's highest point. libero_spatial task 5's bowl rests
 # 12.1° tilted on the ramekin: held on its tilt axis, where the wall stays vertical, it slipped out on the lift,
 # 2-3 times until the step limit, in 16 of seeded resets 0-49 and 9 of 50-99; at the high side 0 and 1 (at the
@@ -264,8 +268,10 @@ class MugGrasp(RimGrasp):
 
 
 __all__ = [
+    "FINGER_HALF_DEPTH",
     "HALF_OPEN",
     "MAX_OPENING",
+    "TIP_PAST_SITE",
     "BoxGrasp",
     "MugGrasp",
     "RimGrasp",

@@ -16,7 +16,7 @@ import numpy as np
 
 from vvlaps.policies.experts.basic import Phased
 from vvlaps.policies.experts.geometry import wrist_half_turn
-from vvlaps.policies.experts.grasps import gripper_clearance
+from vvlaps.policies.experts.grasps import TIP_PAST_SITE, gripper_clearance
 from vvlaps.policies.experts.motion import CLOSE, TOP_DOWN, axis_rotation, xy_dist, yawed
 from vvlaps.sim.types import Scene
 
@@ -115,7 +115,7 @@ class Push(Phased):
             paths += [
                 [start + 0.08 * np.array([np.cos(a), np.sin(a)]), best_goal] for a in np.linspace(0, 2 * np.pi, 8, 0)
             ]
-        z = float(scene.aabbs[self.obj][0][2]) + self.height + 0.013
+        z = float(scene.aabbs[self.obj][0][2]) + self.height + TIP_PAST_SITE
 
         def path_room(path: list[np.ndarray]) -> tuple[float, list[float]]:
             pts, prev, hand, turns = [], start, 1.0, []
@@ -174,7 +174,7 @@ class Push(Phased):
         direction = to_goal / (np.linalg.norm(to_goal) + 1e-9) if self.line is None else self.line
         radius = self._radius(scene)
         contact = pos[:2] - direction * (radius + 0.012)  # fingertips just behind the object
-        z = float(lo[2]) + self.height + 0.013  # grip site above the fingertips
+        z = float(lo[2]) + self.height + TIP_PAST_SITE  # grip site above the fingertips
         turn = self.turns[min(self.leg, len(self.turns) - 1)]
         if self.goal is not None and self.half_turn is None:
             # the same hand a half turn about its fingers: pushing the bowl out from the wooden cabinet (+y), the
