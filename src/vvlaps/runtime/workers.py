@@ -199,18 +199,27 @@ def run_parallel(fn: Callable[[J], R], jobs: Iterable[J], workers: int = 2) -> I
 
 def _drain(pool: ProcessPoolExecutor, fn: Callable[[J], R], jobs: list[J], queue: deque[int], in_flight: int):
     """Run the queued jobs (indices into ``jobs``) on ``pool``, at most ``in_flight`` at once so results stream in
-    order-ish, yielding ``(job, result)``; return the indices a dead worker took down (the pool is then broken)."""
+    order-ish, yielding ``(job, result)``; return the indices a dead worker took down (the pool is then broken, and
+    the jobs it never started stay queued)."""
     pending: dict[Future, int] = {}
     lost: list[int] = []
-    while pending or (queue and not lost):
-        while queue and len(pending) < in_flight and not lost:
+    broken = False
+    while pending or (queue and not broken):
+        while queue and len(pending) < in_flight and not broken:
             i = queue.popleft()
-            pending[pool.submit(fn, jobs[i])] = i
+            try:
+                pending[pool.submit(fn, jobs[i])] = i
+            except BrokenProcessPool:  # a worker died since the last wait (seen in CI): this job never started
+                queue.appendleft(i)
+                broken = True
+        if not pending:
+            break
         done, _ = wait(pending, return_when=FIRST_COMPLETED)
         for fut in done:
             i = pending.pop(fut)
             if isinstance(fut.exception(), BrokenProcessPool):
                 lost.append(i)
+                broken = True
             else:
                 yield jobs[i], fut.result()
     return sorted(lost)
